@@ -1,0 +1,182 @@
+"""``baxter-ctc``: the command-line tool for everything that is not a node.
+
+Each subcommand lives next to the code it drives: a module lists itself in ``_COMMANDS`` and
+exposes ``add_cli(subparsers)``, which registers its parser with ``func=handler``. Handlers
+return an exit code. Expected failures (bad config, missing file) are printed as one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from typing import Sequence
+
+import numpy as np
+
+from .config import ConfigError
+
+#: Modules that contribute subcommands, in help order.
+_COMMANDS = (
+    "baxter_ctc.cli",          # inspect, run, model, schema (below)
+    "baxter_ctc.sweep",
+    "baxter_ctc.report",
+    "baxter_ctc.launch",
+    "baxter_ctc.bench",
+    "baxter_ctc.demo",
+)
+
+
+def _parse_q(text: str) -> np.ndarray:
+    try:
+        vals = [float(x) for x in text.replace(" ", "").split(",") if x]
+    except ValueError:
+        raise ConfigError(f"--q: expected 7 comma-separated angles in rad, got {text!r}") from None
+    if len(vals) != 7 or not all(np.isfinite(vals)):
+        raise ConfigError(f"--q: expected 7 finite comma-separated angles in rad, got {text!r}")
+    return np.array(vals)
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from .config import load_experiment
+    from .controller import build_task
+
+    if args.config:
+        cfg = load_experiment(args.config)
+    else:
+        from .config import experiment_from_dict
+        cfg = experiment_from_dict({"constraints": [{"name": "thesis_point"}]})
+    q = _parse_q(args.q) if args.q else np.asarray(cfg.initial_joint_angles)
+    task = build_task(cfg)
+    ts = task.evaluate(q, gradients=True)
+    kin = task.kinematics
+    lim = kin.limits
+    margins = lim.margins(q)
+    R = ts.R_e
+    # Rotation matrix -> quaternion (w, x, y, z), for users comparing with tf.
+    from scipy.spatial.transform import Rotation
+
+    xyzw = Rotation.from_matrix(R).as_quat()
+    out = {
+        "q": q.tolist(),
+        "end_effector": cfg.robot.end_effector,
+        "end_effector_position": ts.p_e.tolist(),
+        "end_effector_orientation_quaternion_wxyz": [float(xyzw[3]), float(xyzw[0]), float(xyzw[1]), float(xyzw[2])],
+        "end_effector_rotation": R.tolist(),
+        "constraint_point_positions": [p.tolist() for p in task.constraint_points(ts.kin)],
+        "constraint_names": [c.name for c in cfg.constraints],
+        "w_b": ts.w_b,
+        "w_r": ts.w_r,
+        "grad_w_b": ts.grad_w_b.tolist(),
+        "grad_w_r": ts.grad_w_r.tolist(),
+        "joint_names": list(lim.names),
+        "joint_limit_margins": margins.tolist(),
+        "within_limits": bool(np.all(margins >= 0)),
+    }
+    if args.json:
+        print(json.dumps(out))
+        return 0 if out["within_limits"] else 3
+    p = ts.p_e * 1000
+    print(f"end-effector ({out['end_effector']}) position [mm]: ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f})")
+    w, x, y, z = out["end_effector_orientation_quaternion_wxyz"]
+    print(f"end-effector orientation (w, x, y, z): ({w:.4f}, {x:.4f}, {y:.4f}, {z:.4f})")
+    for name, pc in zip(out["constraint_names"], out["constraint_point_positions"]):
+        print(f"constraint point {name} [mm]: ({pc[0] * 1000:.1f}, {pc[1] * 1000:.1f}, {pc[2] * 1000:.1f})")
+    print(f"w_b = {ts.w_b:.6e}   w_r = {ts.w_r:.6e}")
+    print("joint margins to limits [rad]:")
+    for name, qi, mi, lo, hi in zip(lim.names, q, margins, lim.lower, lim.upper):
+        flag = "  PAST LIMIT" if mi < 0 else ""
+        print(f"  {name:9s} q={qi:+.4f}  range [{lo:+.4f}, {hi:+.4f}]  margin {mi:.4f}{flag}")
+    return 0 if out["within_limits"] else 3
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .config import load_experiment
+    from .experiment import run_experiment, write_run
+
+    cfg = load_experiment(args.experiment, args.set or [])
+    method = args.method or cfg.method
+    result = run_experiment(cfg, method, duration=args.duration)
+    out = write_run(result, args.out, plots=not args.no_plots)
+    m = result.metrics
+    rms = ", ".join(f"{m[a]['rms'] * 1e3:.4f}" for a in "xyz")
+    line = (f"{cfg.experiment.name}/{method}: RMS error (x, y, z) = ({rms}) mm, max {m['max_error'] * 1e3:.4f} mm, "
+            f"W_b {m['W_b']:.4e}, W_r {m['W_r']:.4f}")
+    if m["constraint"]:
+        line += (f", constraint RMS {m['constraint']['rms_velocity_error'] * 1e3:.4f} mm/s, "
+                 f"drift {m['constraint']['max_drift'] * 1e3:.4f} mm")
+    line += f", fallbacks {m['fallbacks']}, {m['real_time_factor']:.0f}x real time -> {out}"
+    print(line)
+    return 0
+
+
+def cmd_model(args: argparse.Namespace) -> int:
+    from .model import export_mjcf
+
+    path = export_mjcf(args.out, args.urdf, gravity_compensation=not args.no_gravity_compensation)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    from .config import schema_markdown
+
+    sys.stdout.write(schema_markdown())
+    return 0
+
+
+def add_cli(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("inspect", help="kinematics, constraints and manipulability at given joint angles")
+    p.add_argument("config", nargs="?", help="experiment YAML (default: the thesis point and D)")
+    p.add_argument("--q", help="joint angles q1,...,q7 in rad (default: the config's initial angles)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("run", help="run an experiment in the batch (sim and method in lock-step)")
+    p.add_argument("experiment", help="experiment YAML, or a packaged name (preliminary, scleronomic, rheonomic)")
+    p.add_argument("--method", choices=("kc", "qp", "sqp"), help="default: the file's `method`")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting (repeatable)")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("model", help="write the MJCF derived from models/baxter.urdf")
+    p.add_argument("--out", default="baxter.xml")
+    p.add_argument("--urdf")
+    p.add_argument("--no-gravity-compensation", action="store_true")
+    p.set_defaults(func=cmd_model)
+
+    p = sub.add_parser("schema", help="print the configuration reference (Markdown)")
+    p.set_defaults(func=cmd_schema)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="baxter-ctc", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in _COMMANDS:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:
+                continue  # that tool is not part of this build
+            raise
+        mod.add_cli(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, FileNotFoundError) as exc:
+        print(f"baxter-ctc {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

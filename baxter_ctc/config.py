@@ -1,0 +1,312 @@
+"""The experiment configuration: one schema for experiment YAML, ``--set`` overrides and ROS parameters.
+
+An experiment file describes the initial joint angles, the desired trajectory, the constraints,
+the manipulability settings, the settings of each method and the sim. :func:`load_experiment`
+validates it once; every consumer (batch runner, controller node, sim node, tests) then works from
+the resulting :class:`ExperimentConfig`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from .model import DEFAULT_ARMATURE, DEFAULT_KV, RIGHT_ARM_JOINTS, share_dir
+from .schema import REQUIRED, ConfigError, build, describe, setting, to_dict
+
+__all__ = ["ConfigError", "ExperimentConfig", "load_experiment", "experiment_from_dict",
+           "apply_overrides", "flatten", "unflatten", "experiments_dir", "schema_markdown"]
+
+THESIS_Q0 = [math.pi / 6, -math.pi / 6, math.pi / 3, math.pi / 4, -math.pi / 3, math.pi / 4, 0.0]
+
+
+@dataclass
+class ExperimentSection:
+    name: str = setting("experiment", doc="name used in reports and output folders")
+    duration: float = setting(40.0, doc="length of the desired trajectory", unit="s", lo=0.0, lo_open=True)
+
+
+@dataclass
+class RobotSection:
+    urdf: str | None = setting(None, doc="URDF path; null for the packaged models/baxter.urdf")
+    end_effector: str = setting("right_gripper", doc="link tracked as F_e")
+    joint_names: list[str] = setting(list(RIGHT_ARM_JOINTS), doc="the arm's joints in chain order", length=7)
+    velocity_limits: list[float] | None = setting(
+        None, doc="joint speed limits; null for the URDF's (2.0 shoulder/elbow, 4.0 wrist)", unit="rad/s",
+        lo=0.0, lo_open=True, length=7)
+
+
+@dataclass
+class ConstraintSection:
+    """One holonomic constraint D V_c = v_d(t) on F_c (Section 2.4)."""
+
+    name: str = setting("c0", doc="label in diagnostics and reports")
+    link: int = setting(4, doc="b: F_c rides on link F_b (1-based joint index)", lo=1, hi=7)
+    offset: list[float] = setting([0.05, 0.0, 0.0], doc="r_bc, offset of F_c from F_b in F_b", unit="m", length=3)
+    D: list[list[float]] = setting([[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]],
+                                   doc="rows: unit directions [displacement | rotation] of F_c")
+    frame: str = setting("body", doc="axes D is written in: F_c itself (body) or F0 (world)",
+                         choices=("body", "world"))
+    v_d: Any = setting(0.0, doc="desired constraint velocity: a number, a list (one per row) or "
+                                "{type: sinusoid, amplitude, omega, phase, offset}", unit="m/s or rad/s")
+    feedback_gain: float = setting(0.0, doc="k_c: position-level feedback on the drift (0 = thesis)",
+                                   unit="1/s", lo=0.0, live=True)
+
+    def __post_init__(self) -> None:
+        from .trajectories import make_signal
+
+        make_signal(self.v_d, where=f"constraints.{self.name}.v_d")
+
+
+@dataclass
+class ManipulabilitySection:
+    link: int | None = setting(None, doc="b for w_b; null: the first constraint's link, else 4", lo=1, hi=7)
+    selection: str = setting("position", doc="S: position rows only, or the full pose",
+                             choices=("position", "pose"))
+
+
+@dataclass
+class SimSection:
+    timestep: float = setting(0.001, doc="physics step", unit="s", lo=1e-5, hi=0.01)
+    kv: list[float] = setting(list(DEFAULT_KV), doc="velocity-servo gains per joint", unit="N m s/rad",
+                              lo=0.0, lo_open=True, length=7)
+    armature: list[float] = setting(list(DEFAULT_ARMATURE), doc="reflected rotor inertia per joint",
+                                    unit="kg m^2", lo=0.0, length=7)
+    gravity_compensation: bool = setting(True, doc="compensate gravity as Baxter's firmware does")
+    limit_guard_time: float = setting(0.02, doc="time constant of the approach to an angle limit",
+                                      unit="s", lo=0.001, hi=1.0)
+
+
+def _method_params_schema() -> dict[str, type]:
+    from .methods.base import registry
+
+    return {name: cls.Params for name, cls in registry().items()}
+
+
+@dataclass
+class ExperimentConfig:
+    """A validated experiment."""
+
+    experiment: ExperimentSection = field(default_factory=ExperimentSection)
+    robot: RobotSection = field(default_factory=RobotSection)
+    initial_joint_angles: list[float] = setting(list(THESIS_Q0), doc="theta(0), chain order",
+                                                unit="rad", length=7)
+    trajectory: dict = setting({"type": "thesis_4_9"}, doc="desired trajectory: {type, params...}, "
+                               "relative to p(0) = FK(theta(0))")
+    constraints: list[ConstraintSection] = setting([], doc="holonomic constraints (none, one or several)")
+    manipulability: ManipulabilitySection = field(default_factory=ManipulabilitySection)
+    method: str = setting("kc", doc="method used unless the command line says otherwise")
+    methods: dict = setting({}, doc="settings per method (see the method tables)")
+    sim: SimSection = field(default_factory=SimSection)
+
+    def __post_init__(self) -> None:
+        from .trajectories import make_trajectory
+
+        make_trajectory(self.trajectory, np.zeros(3), where="trajectory")
+        schemas = _method_params_schema()
+        if self.method not in schemas:
+            raise ConfigError(f"method: expected one of {', '.join(sorted(schemas))}, got {self.method!r}")
+        unknown = sorted(set(self.methods) - set(schemas))
+        if unknown:
+            raise ConfigError(f"methods.{unknown[0]}: unknown method (known: {', '.join(sorted(schemas))})")
+        self.methods = {name: build(cls, self.methods.get(name), f"methods.{name}")
+                        for name, cls in schemas.items()}
+        names = [c.name for c in self.constraints]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"constraints: names must be unique, got {names}")
+
+    def method_params(self, name: str | None = None):
+        name = name or self.method
+        if name not in self.methods:
+            raise ConfigError(f"method: expected one of {', '.join(sorted(self.methods))}, got {name!r}")
+        return self.methods[name]
+
+    def to_dict(self) -> dict:
+        return to_dict(self)
+
+
+def experiments_dir() -> Path:
+    return share_dir() / "config" / "experiments"
+
+
+def resolve_experiment(path_or_name: str | Path) -> Path:
+    """A path, or the name of a packaged experiment (``scleronomic`` -> config/experiments/scleronomic.yaml)."""
+    p = Path(path_or_name)
+    if p.is_file():
+        return p
+    candidate = experiments_dir() / f"{p.stem if p.suffix else p.name}.yaml"
+    if candidate.is_file():
+        return candidate
+    raise ConfigError(f"experiment: no file {str(path_or_name)!r} (packaged: "
+                      + ", ".join(sorted(x.stem for x in experiments_dir().glob('*.yaml'))) + ")")
+
+
+def _parse_scalar(text: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def apply_overrides(data: dict, overrides: Sequence[str] | Mapping[str, Any]) -> dict:
+    """Apply ``key.sub=value`` overrides (values parsed as YAML) to a raw experiment mapping.
+
+    ``constraints.0.feedback_gain=5`` addresses list items by index; ``methods.sqp.alpha=0.5``
+    creates the method's mapping if the file has none.
+    """
+    out = copy.deepcopy(data)
+    items = overrides.items() if isinstance(overrides, Mapping) else []
+    if not isinstance(overrides, Mapping):
+        parsed = []
+        for item in overrides:
+            if "=" not in item:
+                raise ConfigError(f"--set {item!r}: expected key=value")
+            k, v = item.split("=", 1)
+            parsed.append((k.strip(), _parse_scalar(v)))
+        items = parsed
+    for key, value in items:
+        parts = key.split(".")
+        node: Any = out
+        for i, part in enumerate(parts[:-1]):
+            nxt = parts[i + 1]
+            if isinstance(node, list):
+                try:
+                    node = node[int(part)]
+                except (ValueError, IndexError):
+                    raise ConfigError(f"{key}: no list item {part!r}") from None
+                continue
+            if part not in node or node[part] is None:
+                node[part] = [] if nxt.isdigit() else {}
+            node = node[part]
+        last = parts[-1]
+        if isinstance(node, list):
+            try:
+                node[int(last)] = value
+            except (ValueError, IndexError):
+                raise ConfigError(f"{key}: no list item {last!r}") from None
+        elif isinstance(node, dict):
+            node[last] = value
+        else:
+            raise ConfigError(f"{key}: cannot set inside a {type(node).__name__}")
+    return out
+
+
+def experiment_from_dict(data: Mapping[str, Any] | None, overrides: Sequence[str] | Mapping[str, Any] = ()) -> ExperimentConfig:
+    raw = apply_overrides(dict(data or {}), overrides)
+    return build(ExperimentConfig, raw)
+
+
+def read_yaml(path: str | Path) -> dict:
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        line = getattr(getattr(exc, "problem_mark", None), "line", None)
+        where = f" line {line + 1}" if line is not None else ""
+        raise ConfigError(f"{p}{where}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected a mapping at the top level")
+    return data
+
+
+def load_experiment(path_or_name: str | Path, overrides: Sequence[str] | Mapping[str, Any] = ()) -> ExperimentConfig:
+    """Read, override and validate an experiment file; errors are one line and name the key."""
+    p = resolve_experiment(path_or_name)
+    data = read_yaml(p)
+    data.setdefault("experiment", {})
+    if isinstance(data["experiment"], dict):
+        data["experiment"].setdefault("name", p.stem)
+    return experiment_from_dict(data, overrides)
+
+
+# -- ROS parameter mapping ----------------------------------------------------------------------
+# ROS parameters are flat names with scalar or homogeneous-array values. Nested mappings become
+# dotted names; the constraint list becomes ``constraints.<name>.<key>`` plus a ``constraint_names``
+# list that keeps their order; v_d and D, which are not flat arrays, travel as YAML strings.
+
+_YAML_KEYS = ("trajectory", "D", "v_d")
+
+
+def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Experiment mapping -> flat ROS-parameter-style dict."""
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        key = f"{prefix}{k}"
+        if k == "constraints" and not prefix:
+            names = [c.get("name", f"c{i}") for i, c in enumerate(v or [])]
+            out["constraint_names"] = names
+            for name, c in zip(names, v or []):
+                out.update(flatten({kk: vv for kk, vv in c.items() if kk != "name"}, f"constraints.{name}."))
+        elif k in _YAML_KEYS:
+            out[key] = yaml.safe_dump(to_dict(v), default_flow_style=True, width=10000).strip()
+        elif isinstance(v, Mapping):
+            out.update(flatten(v, key + "."))
+        elif v is None:
+            continue
+        else:
+            out[key] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """Flat ROS-parameter-style dict -> experiment mapping (inverse of :func:`flatten`)."""
+    out: dict[str, Any] = {}
+    constraint_names = list(flat.get("constraint_names", []) or [])
+    cons: dict[str, dict] = {n: {"name": n} for n in constraint_names}
+    for key, value in flat.items():
+        if key == "constraint_names":
+            continue
+        parts = key.split(".")
+        if parts[-1] in _YAML_KEYS and isinstance(value, str):
+            value = _parse_scalar(value)
+        if parts[0] == "constraints":
+            if len(parts) < 3:
+                raise ConfigError(f"{key}: expected constraints.<name>.<setting>")
+            if parts[1] not in cons:
+                raise ConfigError(f"{key}: constraint {parts[1]!r} is not in constraint_names")
+            cons[parts[1]][".".join(parts[2:])] = value
+            continue
+        node = out
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    if constraint_names or "constraint_names" in flat:
+        out["constraints"] = [cons[n] for n in constraint_names]
+    return out
+
+
+def schema_markdown() -> str:
+    """The schema as Markdown tables: the README's configuration reference."""
+    from .methods.base import registry
+
+    def table(cls: type, where: str = "") -> str:
+        rows = ["| key | type | default | unit | meaning |", "|---|---|---|---|---|"]
+        for f in describe(cls, where):
+            d = "required" if f.default is REQUIRED else f.default
+            rng = []
+            if f.lo is not None:
+                rng.append(f">= {f.lo}")
+            if f.hi is not None:
+                rng.append(f"<= {f.hi}")
+            if f.choices:
+                rng.append("one of " + ", ".join(map(str, f.choices)))
+            extra = f" ({'; '.join(rng)})" if rng else ""
+            live = " Live." if f.live else ""
+            rows.append(f"| `{f.key}` | {f.type_name} | `{d}` | {f.unit} | {f.doc}{extra}.{live} |")
+        return "\n".join(rows)
+
+    parts = ["### Experiment", table(ExperimentConfig), "", "### Each constraint (`constraints[i]`)",
+             table(ConstraintSection)]
+    for name, cls in registry().items():
+        parts += ["", f"### Method `{name}` (`methods.{name}`)", table(cls.Params, f"methods.{name}")]
+    return "\n".join(parts) + "\n"

@@ -1,0 +1,156 @@
+"""The controller core: trajectory, constraints and one method, stepped at a fixed period T.
+
+The batch runner and ``controller_node`` both drive this class, so a run in the batch and a run
+over ROS compute the same commands from the same joint angles. It owns what is shared by the
+methods: the reference at t and t + T, the constraint's v_d(t) with optional position feedback,
+and the drift estimate that feedback needs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import ExperimentConfig
+from .constraints import ConstraintSet, HolonomicConstraint
+from .kinematics import Kinematics
+from .methods import Reference, StepInfo, TrackingMethod, make_method
+from .task import TaskState, TrackingTask
+from .trajectories import Trajectory, make_signal, make_trajectory
+
+
+@dataclass
+class ControlOutput:
+    """One control period: the command and what the controller saw."""
+
+    t: float
+    u: np.ndarray
+    info: StepInfo
+    p_d: np.ndarray
+    p_e: np.ndarray
+    error: np.ndarray
+    v_d: np.ndarray            # desired constraint velocity (thesis v_d(t), before feedback)
+    v_c: np.ndarray            # A(theta) u: constraint velocity the command asks for
+    drift: np.ndarray          # integral of (A theta_dot - v_d) dt, estimated from measured theta
+    w_b: float
+    w_r: float
+    finished: bool = False
+    extra: dict = field(default_factory=dict)
+
+
+def build_task(cfg: ExperimentConfig, kinematics: Kinematics | None = None) -> TrackingTask:
+    kin = kinematics or Kinematics(cfg.robot.urdf, joints=cfg.robot.joint_names,
+                                   end_effector=cfg.robot.end_effector)
+    items = []
+    for c in cfg.constraints:
+        items.append(HolonomicConstraint(
+            link=c.link, offset=np.asarray(c.offset), D=np.asarray(c.D, dtype=float), frame=c.frame,
+            v_d=make_signal(c.v_d, where=f"constraints.{c.name}.v_d"), feedback_gain=c.feedback_gain,
+            name=c.name))
+    return TrackingTask(kin, ConstraintSet(items), selection=cfg.manipulability.selection,
+                        manipulability_link=cfg.manipulability.link)
+
+
+class Controller:
+    """Trajectory tracking under holonomic constraints with one of the registered methods."""
+
+    def __init__(self, cfg: ExperimentConfig, method: str | None = None,
+                 kinematics: Kinematics | None = None):
+        self.cfg = cfg
+        self.method_name = method or cfg.method
+        self.task = build_task(cfg, kinematics)
+        kin = self.task.kinematics
+        vmax = (np.asarray(cfg.robot.velocity_limits) if cfg.robot.velocity_limits is not None
+                else kin.limits.velocity)
+        self.velocity_limits = vmax
+        self.method: TrackingMethod = make_method(self.method_name, self.task,
+                                                  cfg.method_params(self.method_name), kin.limits, vmax)
+        self.T = self.method.T
+        self.duration = cfg.experiment.duration
+        self.trajectory: Trajectory | None = None
+        self.p0: np.ndarray | None = None
+        self._q_last: np.ndarray | None = None
+        self._t_last = 0.0
+        self.drift = np.zeros(self.task.m)
+
+    # -- life cycle ---------------------------------------------------------------------------
+    def start(self, q0: np.ndarray) -> None:
+        """Anchor the trajectory at p(0) = FK(theta(0)); time runs from here."""
+        q0 = np.asarray(q0, dtype=float)
+        self.p0 = self.task.kinematics.end_effector_position(q0)
+        self.trajectory = make_trajectory(self.cfg.trajectory, self.p0)
+        self.method.reset(q0)
+        self._q_last = q0.copy()
+        self._t_last = 0.0
+        self.drift = np.zeros(self.task.m)
+
+    @property
+    def started(self) -> bool:
+        return self.trajectory is not None
+
+    def finished(self, t: float) -> bool:
+        return t >= self.duration - 1e-9
+
+    def update_method_params(self, params) -> None:
+        self.method.update_params(params)
+
+    # -- constraint bookkeeping ---------------------------------------------------------------
+    def v_d(self, t: float) -> np.ndarray:
+        return self.task.constraints.v_d(t)
+
+    def _integrate_drift(self, q: np.ndarray, t: float) -> None:
+        """drift += A(theta_mid) (theta - theta_last) - integral of v_d over the interval."""
+        if self.task.m == 0 or self._q_last is None:
+            return
+        dt = t - self._t_last
+        if dt <= 0.0:
+            return
+        mid = 0.5 * (q + self._q_last)
+        A_mid = self.task.constraints.jacobian(self.task.kinematics.state(mid))
+        vd_int = 0.5 * dt * (self.v_d(self._t_last) + self.v_d(t))
+        self.drift = self.drift + A_mid @ (q - self._q_last) - vd_int
+
+    def reference(self, t: float, vd_correction: np.ndarray) -> Reference:
+        assert self.trajectory is not None
+        T = self.T
+        traj = self.trajectory
+        return Reference(t=t, T=T, p_d=traj.position(t), p_d_dot=traj.velocity(t),
+                         p_d_next=traj.position(t + T), v_d=self.v_d(t) + vd_correction,
+                         v_d_next=self.v_d(t + T) + vd_correction)
+
+    # -- the control period -------------------------------------------------------------------
+    def step(self, q: np.ndarray, t: float) -> ControlOutput:
+        """Command for [t, t + T) from the measured angles at t (seconds since start)."""
+        if not self.started:
+            self.start(q)
+        q = np.asarray(q, dtype=float)
+        self._integrate_drift(q, t)
+        self._q_last, self._t_last = q.copy(), t
+        ts = self.task.evaluate(q, gradients=self._needs_gradients())
+        if ts.grad_w_b is None:
+            ts.grad_w_b = np.zeros(self.task.n)
+            ts.grad_w_r = np.zeros(self.task.n)
+        correction = -self.task.constraints.gains * self.drift
+        tt = min(t, self.duration)
+        ref = self.reference(tt, correction)
+        finished = self.finished(t)
+        if finished:
+            u, info = np.zeros(self.task.n), StepInfo(status="finished")
+        else:
+            u, info = self.method.step(q, ts, ref)
+        return ControlOutput(t=t, u=u, info=info, p_d=ref.p_d, p_e=ts.p_e, error=ref.p_d - ts.p_e,
+                             v_d=self.v_d(tt), v_c=ts.A @ u, drift=self.drift.copy(), w_b=ts.w_b,
+                             w_r=ts.w_r, finished=finished)
+
+    def _needs_gradients(self) -> bool:
+        return self.method.needs_gradients()
+
+    def fault_command(self) -> np.ndarray:
+        """Zero velocity: what the controller sends when it cannot trust its inputs."""
+        return np.zeros(self.task.n)
+
+
+def periods(duration: float, T: float) -> int:
+    return int(math.floor(duration / T + 1e-9))

@@ -1,0 +1,113 @@
+"""Batch runs: the MuJoCo sim and a controller in lock-step, deterministic, faster than real time.
+
+Each control period the controller reads the sim's joint angles, computes u for [t, t + T), and
+the sim integrates T / dt physics steps under it, exactly the cycle ``sim_node`` runs in
+``lockstep`` mode, with no transport in between.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .analysis import RunSeries, compute_metrics, write_timeseries
+from .config import ExperimentConfig
+from .controller import Controller, periods
+from .sim import BaxterSim, SimSettings
+
+
+def sim_settings(cfg: ExperimentConfig) -> SimSettings:
+    s = cfg.sim
+    return SimSettings(timestep=s.timestep, kv=list(s.kv), armature=list(s.armature),
+                       gravity_compensation=s.gravity_compensation, urdf=cfg.robot.urdf,
+                       limit_guard_time=s.limit_guard_time,
+                       velocity_limits=cfg.robot.velocity_limits)
+
+
+@dataclass
+class RunResult:
+    cfg: ExperimentConfig
+    method: str
+    T: float
+    series: RunSeries
+    metrics: dict
+    derived: dict
+    wall_time: float
+
+
+def run_experiment(cfg: ExperimentConfig, method: str | None = None, *,
+                   duration: float | None = None,
+                   progress: Callable[[float], None] | None = None,
+                   sim: BaxterSim | None = None) -> RunResult:
+    """Run one experiment in lock-step and compute its metrics."""
+    wall0 = time.perf_counter()
+    ctrl = Controller(cfg, method)
+    T = ctrl.T
+    sim = sim or BaxterSim(sim_settings(cfg), cfg.initial_joint_angles)
+    sim.reset(cfg.initial_joint_angles)
+    dt = sim.model.opt.timestep
+    steps = int(round(T / dt))
+    if abs(steps * dt - T) > 1e-9 * max(1.0, T):
+        raise ValueError(f"methods.{ctrl.method_name}.T: {T} s is not a whole number of "
+                         f"physics steps of {dt} s")
+    dur = cfg.experiment.duration if duration is None else duration
+    ctrl.duration = dur
+    N = periods(dur, T) + 1
+    n = sim.n
+    t_arr = np.empty(N)
+    q = np.empty((N, n))
+    qd = np.empty((N, n))
+    u = np.empty((N, n))
+    st = np.empty(N)
+    fb = np.zeros(N, dtype=bool)
+    it = np.zeros(N)
+    ctrl.start(sim.q)
+    t0 = sim.time
+    for k in range(N):
+        t = k * T
+        qk = sim.q
+        out = ctrl.step(qk, t)
+        t_arr[k], q[k], qd[k], u[k] = t, qk, sim.qd, out.u
+        st[k], fb[k], it[k] = out.info.solve_time, out.info.fallback, out.info.iterations
+        if k == N - 1:
+            break
+        sim.set_command(out.u)
+        sim.step(steps)
+        if progress is not None:
+            progress((k + 1) / (N - 1))
+    assert abs(sim.time - t0 - (N - 1) * T) < 1e-6
+    # The last sample is the end of the trajectory: its command (zero) is not part of the solve stats.
+    series = RunSeries(t_arr, q, qd, u, st, fb, it)
+    stats_series = RunSeries(t_arr, q, qd, u, st[:-1] if N > 1 else st, fb, it)
+    metrics, derived = compute_metrics(ctrl.task, cfg, ctrl.method_name, T, series, p0=ctrl.p0)
+    if N > 1:
+        from . import metrics as M
+
+        metrics["solve_time"] = {k: float(v) for k, v in M.solve_time_stats(stats_series.solve_time).items()}
+    wall = time.perf_counter() - wall0
+    metrics["wall_time"] = wall
+    metrics["real_time_factor"] = dur / wall if wall > 0 else float("inf")
+    return RunResult(cfg, ctrl.method_name, T, series, metrics, derived, wall)
+
+
+def write_run(result: RunResult, out_dir: str | Path, plots: bool = True) -> Path:
+    """metrics.json, timeseries.csv, the resolved config.yaml and (optionally) PNG plots."""
+    import yaml
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
+    write_timeseries(out / "timeseries.csv", result.series, result.derived)
+    cfg = result.cfg.to_dict()
+    cfg["method"] = result.method
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    if plots:
+        from .plots import plot_run
+
+        plot_run(out)
+    return out

@@ -1,0 +1,178 @@
+"""Forward kinematics, geometric Jacobians and their derivatives for a serial revolute chain.
+
+Pinocchio places the joint frames F_1 .. F_n (one C++ call). Every Jacobian here is then built
+from the joint origins o_j and axes z_j in F0, which also gives the kinematic Hessian in closed
+form, so the manipulability gradients are exact rather than finite differences.
+
+Conventions (thesis Chapter 2):
+- F0 = ``base``; F_i is the child link of joint i; joint indices are 1-based in the public API
+  (``link=4`` is F_4 = right_lower_elbow), 0-based in arrays.
+- A "world-aligned" Jacobian J = [J_v; J_w] maps theta_dot to the linear velocity of a point and
+  the angular velocity of its link, both in F0 axes. The body Jacobian of the thesis is
+  blockdiag(R^T, R^T) J, and the adjoint Phi (2.40) moves body twists between frames of one link.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .model import RIGHT_ARM_JOINTS, RIGHT_ARM_LINKS, build_pinocchio_model, read_limits, JointLimits
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v]x, the cross-product matrix."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def adjoint(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Phi of (2.40): maps a body twist [v; w] of frame a to frame b of the same link.
+
+    R = R_ab and p = r_ab (origin of b in a's axes). V_b = Phi V_a with
+    Phi = [[R^T, -R^T [p]x], [0, R^T]].
+    """
+    Rt = R.T
+    out = np.zeros((6, 6))
+    out[:3, :3] = Rt
+    out[:3, 3:] = -Rt @ skew(p)
+    out[3:, 3:] = Rt
+    return out
+
+
+@dataclass(frozen=True)
+class AttachedFrame:
+    """A frame rigidly attached to link F_k (k = 1..n), at offset (R_off, p_off) from F_k."""
+
+    link: int
+    rotation: np.ndarray
+    translation: np.ndarray
+
+
+class KinematicState:
+    """Everything kinematic at one configuration theta, computed once and shared by all queries."""
+
+    __slots__ = ("q", "n", "R", "o", "z", "_cache")
+
+    def __init__(self, q: np.ndarray, R: np.ndarray, o: np.ndarray):
+        self.q = q
+        self.n = q.shape[0]
+        self.R = R            # (n, 3, 3) orientation of F_i in F0
+        self.o = o            # (n, 3) origin of F_i in F0
+        self.z = R[:, :, 2]   # (n, 3) joint axes (URDF axis 0 0 1)
+        self._cache: dict = {}
+
+    # -- placements ---------------------------------------------------------------------------
+    def pose(self, frame: AttachedFrame) -> tuple[np.ndarray, np.ndarray]:
+        """(position, rotation) of an attached frame in F0."""
+        k = frame.link - 1
+        Rk = self.R[k]
+        return self.o[k] + Rk @ frame.translation, Rk @ frame.rotation
+
+    def point(self, link: int, offset: np.ndarray) -> np.ndarray:
+        k = link - 1
+        return self.o[k] + self.R[k] @ offset
+
+    # -- Jacobians ----------------------------------------------------------------------------
+    def point_jacobian(self, link: int, p: np.ndarray) -> np.ndarray:
+        """6 x n world-aligned Jacobian of point p (in F0) fixed to F_link; zero past ``link``."""
+        J = np.zeros((6, self.n))
+        k = link
+        J[:3, :k] = np.cross(self.z[:k], p - self.o[:k]).T
+        J[3:, :k] = self.z[:k].T
+        return J
+
+    def point_hessian(self, link: int, p: np.ndarray, J: np.ndarray | None = None) -> np.ndarray:
+        """dJ/dtheta_i for the Jacobian of :meth:`point_jacobian`, shape (n, 6, n): H[i] = dJ/dtheta_i.
+
+        For revolute joints the column derivatives are closed-form: with v_j = z_j x (p - o_j),
+        d v_j / d theta_i = z_min(i,j) x v_max(i,j) and d z_j / d theta_i = z_i x z_j for i < j.
+        """
+        if J is None:
+            J = self.point_jacobian(link, p)
+        n, k = self.n, link
+        z = self.z[:k]
+        v = J[:3, :k].T                      # (k, 3)
+        C = np.cross(z[:, None, :], v[None, :, :])   # C[a, b] = z_a x v_b, (k, k, 3)
+        Z = np.cross(z[:, None, :], z[None, :, :])   # Z[a, b] = z_a x z_b
+        upper = np.triu(np.ones((k, k), dtype=bool))  # i <= j
+        lin = np.where(upper[:, :, None], C, np.transpose(C, (1, 0, 2)))
+        strict = np.triu(np.ones((k, k), dtype=bool), 1)  # i < j
+        ang = np.where(strict[:, :, None], Z, 0.0)
+        H = np.zeros((n, 6, n))
+        H[:k, :3, :k] = np.transpose(lin, (0, 2, 1))
+        H[:k, 3:, :k] = np.transpose(ang, (0, 2, 1))
+        return H
+
+    def frame_jacobian(self, frame: AttachedFrame) -> np.ndarray:
+        p, _ = self.pose(frame)
+        return self.point_jacobian(frame.link, p)
+
+    def body_jacobian(self, frame: AttachedFrame) -> np.ndarray:
+        """The thesis' body Jacobian: twist of the frame in its own axes."""
+        p, R = self.pose(frame)
+        J = self.point_jacobian(frame.link, p)
+        return np.vstack((R.T @ J[:3], R.T @ J[3:]))
+
+
+class Kinematics:
+    """Kinematics of one arm chain of the URDF (default: Baxter's right arm to ``right_gripper``)."""
+
+    def __init__(self, urdf_path: str | os.PathLike | None = None,
+                 joints: Sequence[str] = RIGHT_ARM_JOINTS,
+                 links: Sequence[str] = RIGHT_ARM_LINKS,
+                 end_effector: str = "right_gripper"):
+        import pinocchio as pin
+
+        self._pin = pin
+        self.model = build_pinocchio_model(urdf_path)
+        self.data = self.model.createData()
+        self.joint_names = tuple(joints)
+        self.link_names = tuple(links)
+        self.n = len(joints)
+        if self.model.nq != self.n:
+            raise ValueError(f"URDF has {self.model.nq} joints, expected the {self.n} of {joints}")
+        self._joint_ids = [self.model.getJointId(j) for j in joints]
+        if list(self._joint_ids) != list(range(1, self.n + 1)):
+            raise ValueError("the chain joints must be the URDF's movable joints in order")
+        self.limits: JointLimits = read_limits(urdf_path, joints)
+        self.end_effector = self.attached_frame(end_effector)
+
+    def attached_frame(self, name: str, offset: Sequence[float] = (0.0, 0.0, 0.0)) -> AttachedFrame:
+        """Resolve a URDF link name (or F_k as an int) to (k, fixed offset), plus an extra offset."""
+        pin = self._pin
+        off = np.asarray(offset, dtype=float)
+        if isinstance(name, (int, np.integer)):
+            k = int(name)
+            if not 1 <= k <= self.n:
+                raise ValueError(f"link index {k} out of range 1..{self.n}")
+            return AttachedFrame(k, np.eye(3), off)
+        if not self.model.existFrame(name, pin.FrameType.BODY):
+            raise ValueError(f"no link named {name!r} in the URDF")
+        f = self.model.frames[self.model.getFrameId(name, pin.FrameType.BODY)]
+        k = int(f.parentJoint)
+        if k < 1:
+            raise ValueError(f"link {name!r} does not move with the arm")
+        R, p = f.placement.rotation.copy(), f.placement.translation.copy()
+        return AttachedFrame(k, R, p + R @ off)
+
+    def state(self, q: np.ndarray) -> KinematicState:
+        """Place every joint frame at q (rad, chain order)."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.n,):
+            raise ValueError(f"expected {self.n} joint angles, got shape {q.shape}")
+        self._pin.forwardKinematics(self.model, self.data, q)
+        oMi = self.data.oMi
+        R = np.empty((self.n, 3, 3))
+        o = np.empty((self.n, 3))
+        for i in range(self.n):
+            M = oMi[i + 1]
+            R[i] = M.rotation
+            o[i] = M.translation
+        return KinematicState(q, R, o)
+
+    def end_effector_position(self, q: np.ndarray) -> np.ndarray:
+        return self.state(q).pose(self.end_effector)[0]

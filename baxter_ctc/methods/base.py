@@ -1,0 +1,153 @@
+"""The interface every tracking method implements, and the safety net around it.
+
+A method turns the measured joint angles theta and a :class:`Reference` (what the end-effector and
+the constraints should do over the next period T) into the joint velocity command u for that
+period. :meth:`TrackingMethod.step` wraps the method's own :meth:`~TrackingMethod.solve`: a
+non-finite or failed solve is replaced by the method's fallback, and every command leaves
+bounded by the velocity limits and by the angle limits one period ahead
+(theta^- <= theta + u T <= theta^+).
+
+Adding a method is one file: subclass, declare ``Params`` with :func:`baxter_ctc.schema.setting`,
+and decorate with :func:`register`.
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Callable, ClassVar
+
+import numpy as np
+
+from ..model import JointLimits
+from ..schema import setting
+from ..task import TaskState, TrackingTask
+
+
+@dataclass
+class Reference:
+    """What the next period asks for, sampled by the controller at t and t + T."""
+
+    t: float
+    T: float
+    p_d: np.ndarray            # p_d(t)
+    p_d_dot: np.ndarray        # dp_d/dt (t), the feed-forward term
+    p_d_next: np.ndarray       # p_d(t + T), the SQP's one-period prediction target
+    v_d: np.ndarray            # constraint right-hand side at t (with feedback correction)
+    v_d_next: np.ndarray       # the same at t + T
+
+
+@dataclass
+class StepInfo:
+    """What happened in one solve."""
+
+    solve_time: float = 0.0      # s, wall time of solve() alone
+    status: str = "ok"
+    iterations: int = 0
+    fallback: bool = False
+
+
+@dataclass
+class MethodParams:
+    """Settings common to all methods."""
+
+    T: float = setting(0.05, doc="sampling period of the method", unit="s", lo=1e-4, hi=1.0)
+
+
+class TrackingMethod(ABC):
+    """Base of KC, QP and SQP."""
+
+    name: ClassVar[str] = ""
+    Params: ClassVar[type] = MethodParams
+
+    def __init__(self, task: TrackingTask, params: MethodParams, limits: JointLimits,
+                 velocity_limits: np.ndarray):
+        self.task = task
+        self.params = params
+        self.limits = limits
+        self.vmax = np.asarray(velocity_limits, dtype=float)
+        self.n = task.n
+        self.u_prev = np.zeros(self.n)
+        self.fallbacks = 0
+        self.steps = 0
+
+    @property
+    def T(self) -> float:
+        return float(self.params.T)
+
+    def reset(self, q0: np.ndarray) -> None:
+        self.u_prev = np.zeros(self.n)
+        self.fallbacks = 0
+        self.steps = 0
+
+    def update_params(self, params: MethodParams) -> None:
+        """Swap in validated new settings (live tuning of gains and weights)."""
+        self.params = params
+
+    def needs_gradients(self) -> bool:
+        """Whether solve() reads grad w_b and grad w_r at the measured theta."""
+        return True
+
+    def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on u from the speed limits and from theta^- <= theta + u T <= theta^+."""
+        T = self.T
+        # A joint already past a limit is sent back no faster than its speed limit allows.
+        hi = np.clip((self.limits.upper - q) / T, -self.vmax, self.vmax)
+        lo = np.clip((self.limits.lower - q) / T, -self.vmax, self.vmax)
+        return np.minimum(lo, hi), hi
+
+    @abstractmethod
+    def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
+        """The method proper: a command for [t, t + T) and how the solve went."""
+
+    def fallback(self, q: np.ndarray, ts: TaskState, ref: Reference) -> np.ndarray:
+        """Bounded command used when :meth:`solve` fails: damped least squares on tracking and
+        constraints together, which always exists and is finite."""
+        J = np.vstack((ts.J_e[:3], ts.A))
+        r = np.concatenate((ref.p_d_dot + (ref.p_d - ts.p_e) / max(self.T, 1e-3) * 0.5, ref.v_d))
+        lam = 1e-3
+        u = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(J.shape[0]), r)
+        return u if np.all(np.isfinite(u)) else np.zeros(self.n)
+
+    def step(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
+        """Solve, replace a failure by the fallback, and bound the result."""
+        t0 = time.perf_counter()
+        try:
+            u, info = self.solve(q, ts, ref)
+            if u is None or not np.all(np.isfinite(u)):
+                raise FloatingPointError("non-finite command")
+        except (FloatingPointError, np.linalg.LinAlgError, ArithmeticError) as exc:
+            info = StepInfo(status=f"failed: {exc}")
+            u = None
+        elapsed = time.perf_counter() - t0
+        if u is None or info.fallback:
+            info.fallback = True
+            u = self.fallback(q, ts, ref)
+            self.fallbacks += 1
+        info.solve_time = elapsed
+        lo, hi = self.velocity_bounds(q)
+        u = np.clip(u, lo, hi)
+        self.u_prev = u
+        self.steps += 1
+        return u, info
+
+
+_REGISTRY: dict[str, type[TrackingMethod]] = {}
+
+
+def register(name: str) -> Callable[[type[TrackingMethod]], type[TrackingMethod]]:
+    def deco(cls: type[TrackingMethod]) -> type[TrackingMethod]:
+        if name in _REGISTRY:
+            raise ValueError(f"method {name!r} registered twice")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def registry() -> dict[str, type[TrackingMethod]]:
+    from . import kc, qp, sqp  # noqa: F401  (registration side effect)
+
+    return dict(_REGISTRY)

@@ -1,0 +1,85 @@
+"""Kinematic control, KC (thesis Section 3.1, Algorithm 2), with the well-posed constrained Jacobian.
+
+u_p = K_p e_p + p_d_dot                                    (2.33)
+u   = A^+ v_d + N_A u_f                                    (3.13)-(3.14), N_A = basis of ker A
+u_f = J_r^+ (u_p - J_e A^+ v_d) + (I - J_r^+ J_r) N_A^T mu  (3.12), J_r = J_e N_A
+mu  = k_b grad w_b + k_r grad w_r + k_q grad beta           (3.15)-(3.16), Table 3.4
+
+The thesis splits the null-space terms between (3.12) (mu_r on the free velocities) and (3.13)
+(mu_b projected by I - J_b^+ J_b). With position-only S that second projector lets joints 1..b
+move the end-effector, so both gradients are projected together into ker [J_e; A], which moves
+neither the end-effector nor the constrained point. Several constraints stack into A. Velocity
+limits are met by scaling the whole command (direction kept), angle limits by the beta term and
+the one-period bound of the base class.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..constraints import null_space_basis
+from ..schema import setting
+from ..task import TaskState
+from .base import MethodParams, Reference, StepInfo, TrackingMethod, register
+
+
+@dataclass
+class KCParams(MethodParams):
+    T: float = setting(0.05, doc="sampling period", unit="s", lo=1e-4, hi=1.0)
+    K_p: list[float] = setting([2.5, 3.0, 3.75], doc="K_p, proportional gains per axis", unit="1/s",
+                               lo=0.0, length=3, live=True)
+    k_b: float = setting(0.0, doc="k_b, gain on grad w_b (3.15)", lo=0.0, live=True)
+    k_r: float = setting(0.0, doc="k_r, gain on grad w_r (3.16)", lo=0.0, live=True)
+    k_q: float = setting(0.0, doc="K_0, gain on the joint-limit index beta (Table 3.4)", lo=0.0, live=True)
+    velocity_limiting: str = setting("scale", doc="keep within the speed limits by scaling the whole "
+                                     "command, or by clipping each joint (thesis)", choices=("scale", "clip"))
+
+
+def joint_limit_gradient(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """grad beta for beta = -1/(2n) sum((q_i - mid_i) / (upper_i - lower_i))^2 (Table 3.4)."""
+    span = upper - lower
+    mid = 0.5 * (upper + lower)
+    return -(q - mid) / (q.size * span ** 2)
+
+
+@register("kc")
+class KinematicControl(TrackingMethod):
+    Params = KCParams
+
+    def needs_gradients(self) -> bool:
+        return bool(self.params.k_b or self.params.k_r)
+
+    def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
+        p: KCParams = self.params  # type: ignore[assignment]
+        Je = ts.J_e[:3]
+        A = ts.A
+        u_p = np.asarray(p.K_p) * (ref.p_d - ts.p_e) + ref.p_d_dot
+        if A.shape[0]:
+            Ap = np.linalg.pinv(A)
+            u0 = Ap @ ref.v_d
+            N = null_space_basis(A, self.n)
+        else:
+            u0 = np.zeros(self.n)
+            N = np.eye(self.n)
+        Jr = Je @ N
+        Jr_pinv = np.linalg.pinv(Jr, rcond=1e-8)
+        u_f = Jr_pinv @ (u_p - Je @ u0)
+        mu = np.zeros(self.n)
+        if p.k_b:
+            mu += p.k_b * ts.grad_w_b
+        if p.k_r:
+            mu += p.k_r * ts.grad_w_r
+        if p.k_q:
+            mu += p.k_q * joint_limit_gradient(q, self.limits.lower, self.limits.upper)
+        if np.any(mu):
+            z = N.T @ mu
+            u_f = u_f + z - Jr_pinv @ (Jr @ z)
+        u = u0 + N @ u_f
+        status = "ok"
+        peak = np.max(np.abs(u) / self.vmax)
+        if peak > 1.0:
+            status = "velocity-limited"
+            u = u / peak if p.velocity_limiting == "scale" else np.clip(u, -self.vmax, self.vmax)
+        return u, StepInfo(status=status, iterations=1)

@@ -1,0 +1,155 @@
+"""Quadratic programming, QP (thesis Section 3.2, (3.27)-(3.28), Algorithm 3), solved with OSQP.
+
+min_u  1/2 u^T P u - (alpha_b grad w_b + alpha_r grad w_r)^T u
+s.t.   J_e u = p_d_dot + k_1 e_p                     (3.28a) tracking
+       A u   = v_d                                   (3.28b) constraints, stacked
+       max(-vmax, (theta^- - theta)/T) <= u <= min(vmax, (theta^+ - theta)/T)   (3.28c-d)
+
+P = [-(alpha_b H_wb + alpha_r H_wr)]_+ + lambda I. The thesis' objective -1/2 u^T H u may be
+non-convex (H is the Hessian of a function being maximised); we keep only its positive
+semidefinite part (eigenvalues clipped at zero) and add the damping lambda ||u||^2 / 2, so the QP
+is strictly convex and its solution unique. With both alphas zero (the preliminary experiment)
+the objective is lambda ||u||^2 / 2: the minimum-norm command.
+
+Gradients are exact; H is the central difference of the exact gradient (step 1e-5), or, with
+``derivatives: thesis``, both come from finite differences of w with delta = 0.01 (3.25)-(3.26).
+OSQP is set up once and warm-started; the sparsity pattern stays fixed between steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..schema import setting
+from ..task import TaskState
+from .base import MethodParams, Reference, StepInfo, TrackingMethod, register
+
+
+@dataclass
+class QPParams(MethodParams):
+    T: float = setting(0.012, doc="sampling period", unit="s", lo=1e-4, hi=1.0)
+    k_1: float = setting(6.0, doc="k_1, feedback gain of the tracking equality (3.28a)", unit="1/s",
+                         lo=0.0, live=True)
+    alpha_b: float = setting(0.0, doc="alpha_b, weight of w_b", lo=0.0, live=True)
+    alpha_r: float = setting(0.0, doc="alpha_r, weight of w_r", lo=0.0, live=True)
+    damping: float = setting(1.0, doc="lambda, weight of ||u||^2/2 that makes the QP strictly convex",
+                             lo=0.0, lo_open=True, live=True)
+    derivatives: str = setting("exact", doc="exact gradients + central-difference Hessian, thesis "
+                               "finite differences (delta 0.01), or exact gradient with no Hessian",
+                               choices=("exact", "thesis", "gradient_only"))
+    delta: float = setting(0.01, doc="delta of the thesis' finite differences", unit="rad", lo=1e-8, hi=0.5)
+    eps: float = setting(1e-8, doc="OSQP absolute and relative tolerance", lo=1e-12, hi=1e-2)
+    max_iter: int = setting(4000, doc="OSQP iteration limit", lo=10)
+
+
+def psd_part(H: np.ndarray) -> np.ndarray:
+    """Nearest positive semidefinite matrix (Frobenius): clip negative eigenvalues."""
+    Hs = 0.5 * (H + H.T)
+    vals, vecs = np.linalg.eigh(Hs)
+    return (vecs * np.maximum(vals, 0.0)) @ vecs.T
+
+
+@register("qp")
+class QuadraticProgramming(TrackingMethod):
+    Params = QPParams
+
+    def needs_gradients(self) -> bool:
+        return bool(self.params.alpha_b or self.params.alpha_r)
+
+    def reset(self, q0: np.ndarray) -> None:
+        super().reset(q0)
+        self._solver = None
+
+    def _objective_gradient(self, ts: TaskState) -> np.ndarray:
+        p: QPParams = self.params  # type: ignore[assignment]
+        return p.alpha_b * ts.grad_w_b + p.alpha_r * ts.grad_w_r
+
+    def _weighted_w(self, q: np.ndarray) -> float:
+        p: QPParams = self.params  # type: ignore[assignment]
+        ts = self.task.evaluate(q, gradients=False)
+        return p.alpha_b * ts.w_b + p.alpha_r * ts.w_r
+
+    def objective_model(self, q: np.ndarray, ts: TaskState) -> tuple[np.ndarray, np.ndarray]:
+        """(grad, Hessian) of alpha_b w_b + alpha_r w_r at q."""
+        p: QPParams = self.params  # type: ignore[assignment]
+        n = self.n
+        if p.alpha_b == 0.0 and p.alpha_r == 0.0:
+            return np.zeros(n), np.zeros((n, n))
+        E = np.eye(n)
+        if p.derivatives == "thesis":
+            d = p.delta
+            f0 = self._weighted_w(q)
+            fp = np.array([self._weighted_w(q + d * E[i]) for i in range(n)])
+            fm = np.array([self._weighted_w(q - d * E[i]) for i in range(n)])
+            g = (fp - fm) / (2 * d)
+            H = np.empty((n, n))
+            for i in range(n):
+                H[i, i] = (fp[i] - 2 * f0 + fm[i]) / d ** 2
+                for j in range(i + 1, n):
+                    fpp = self._weighted_w(q + d * (E[i] + E[j]))
+                    fmm = self._weighted_w(q - d * (E[i] + E[j]))
+                    H[i, j] = H[j, i] = (fpp - fp[i] - fp[j] + 2 * f0 - fm[i] - fm[j] + fmm) / (2 * d * d)
+            return g, H
+        g = self._objective_gradient(ts)
+        if p.derivatives == "gradient_only":
+            return g, np.zeros((n, n))
+        h = 1e-5
+        H = np.empty((n, n))
+        for i in range(n):
+            gp = self._objective_gradient(self.task.evaluate(q + h * E[i]))
+            gm = self._objective_gradient(self.task.evaluate(q - h * E[i]))
+            H[:, i] = (gp - gm) / (2 * h)
+        return g, 0.5 * (H + H.T)
+
+    def _setup(self, P: np.ndarray, c: np.ndarray, M: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Build OSQP once with dense patterns (explicit zeros kept), so updates keep the structure."""
+        import osqp
+        import scipy.sparse as sp
+
+        n, r = self.n, M.shape[0]
+        p: QPParams = self.params  # type: ignore[assignment]
+        # P: upper triangle in CSC order (column by column, rows 0..col).
+        self._P_rows, self._P_cols = zip(*[(i, j) for j in range(n) for i in range(j + 1)])
+        P_indptr = np.concatenate(([0], np.cumsum(np.arange(1, n + 1))))
+        Pm = sp.csc_matrix((P[self._P_rows, self._P_cols], np.array(self._P_rows), P_indptr), shape=(n, n))
+        # A = [M; I]: column j holds M[:, j] then the bound row r + j.
+        indices = np.concatenate([np.concatenate((np.arange(r), [r + j])) for j in range(n)])
+        indptr = np.arange(0, (r + 1) * n + 1, r + 1)
+        self._M_rows = r
+        Am = sp.csc_matrix((self._A_values(M), indices, indptr), shape=(r + n, n))
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            Pm, c, Am, lo, hi, verbose=False, warm_starting=True, polishing=True,
+            eps_abs=p.eps, eps_rel=p.eps, max_iter=p.max_iter, polish_refine_iter=5,
+        )
+
+    def _A_values(self, M: np.ndarray) -> np.ndarray:
+        r, n = M.shape
+        out = np.ones((n, r + 1))
+        out[:, :r] = M.T
+        return out.ravel()
+
+    def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
+        import osqp
+
+        p: QPParams = self.params  # type: ignore[assignment]
+        n = self.n
+        g, H = self.objective_model(q, ts)
+        P = psd_part(-H) + p.damping * np.eye(n)
+        Je = ts.J_e[:3]
+        M = np.vstack((Je, ts.A))
+        b = np.concatenate((ref.p_d_dot + p.k_1 * (ref.p_d - ts.p_e), ref.v_d))
+        lo_u, hi_u = self.velocity_bounds(q)
+        lo = np.concatenate((b, lo_u))
+        hi = np.concatenate((b, hi_u))
+        if self._solver is None or self._M_rows != M.shape[0]:
+            self._setup(P, -g, M, lo, hi)
+        else:
+            self._solver.update(q=-g, l=lo, u=hi, Px=P[self._P_rows, self._P_cols], Ax=self._A_values(M))
+        res = self._solver.solve()
+        status = res.info.status
+        ok = res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+        u = np.asarray(res.x, dtype=float) if ok else None
+        return u, StepInfo(status=str(status), iterations=int(res.info.iter), fallback=not ok)

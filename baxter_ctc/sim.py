@@ -1,0 +1,134 @@
+"""MuJoCo Baxter with velocity-servoed joints: the plant that both the batch runner and sim_node step.
+
+The real Baxter takes joint velocity commands, holds when commands stop, and compensates gravity
+in firmware. This sim reproduces those traits: each joint is a velocity servo (force-limited to
+its peak torque), commands are clamped to the speed limits, and a guard scales any command that
+would carry a joint into its angle limit, so no command, however bad, drives a joint past it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .model import DEFAULT_ARMATURE, DEFAULT_KV, RIGHT_ARM_JOINTS, build_mujoco_model, read_limits
+
+
+class CommandError(ValueError):
+    """A velocity command that is not safe to apply (NaN, inf, wrong length, unknown joint)."""
+
+
+@dataclass
+class SimSettings:
+    """Physics settings of the sim (units: s, N m s/rad)."""
+
+    timestep: float = 0.001
+    kv: Sequence[float] = field(default_factory=lambda: list(DEFAULT_KV))
+    armature: Sequence[float] = field(default_factory=lambda: list(DEFAULT_ARMATURE))
+    gravity_compensation: bool = True
+    urdf: str | None = None
+    #: Time constant (s) of the approach to an angle limit: near a limit the admissible speed
+    #: toward it is (distance to limit) / limit_guard_time, which the servo can always obey.
+    limit_guard_time: float = 0.02
+    velocity_limits: Sequence[float] | None = None
+
+
+class BaxterSim:
+    """Steps the MuJoCo model; commands are joint velocities in chain order (rad/s)."""
+
+    def __init__(self, settings: SimSettings | None = None, q0: Sequence[float] | None = None):
+        import mujoco
+
+        self._mj = mujoco
+        self.settings = settings or SimSettings()
+        s = self.settings
+        self.limits = read_limits(s.urdf)
+        self.model = build_mujoco_model(s.urdf, kv=s.kv, armature=s.armature, gravity_compensation=s.gravity_compensation,
+                                        timestep=s.timestep, velocity_limits=s.velocity_limits)
+        self.data = mujoco.MjData(self.model)
+        self.joint_names: tuple[str, ...] = RIGHT_ARM_JOINTS
+        self.n = len(self.joint_names)
+        self._qadr = np.array([self.model.jnt_qposadr[self.model.joint(j).id] for j in self.joint_names])
+        self._dadr = np.array([self.model.jnt_dofadr[self.model.joint(j).id] for j in self.joint_names])
+        self._act = np.array([self.model.actuator(f"{j}_velocity").id for j in self.joint_names])
+        self.velocity_limits = (self.limits.velocity if s.velocity_limits is None
+                                else np.asarray(s.velocity_limits, dtype=float))
+        self._command = np.zeros(self.n)
+        self.reset(q0 if q0 is not None else np.zeros(self.n))
+
+    # -- state --------------------------------------------------------------------------------
+    def reset(self, q0: Sequence[float]) -> None:
+        q0 = np.asarray(q0, dtype=float)
+        if q0.shape != (self.n,) or not np.all(np.isfinite(q0)):
+            raise ValueError(f"initial joint angles: expected {self.n} finite values, got {q0.tolist()}")
+        if not self.limits.within(q0):
+            bad = [self.joint_names[i] for i in np.flatnonzero(self.limits.margins(q0) < 0)]
+            raise ValueError(f"initial joint angles: outside the limits of {', '.join(bad)}")
+        self._mj.mj_resetData(self.model, self.data)
+        self.data.qpos[self._qadr] = q0
+        self._command[:] = 0.0
+        self._mj.mj_forward(self.model, self.data)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos[self._qadr].copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self.data.qvel[self._dadr].copy()
+
+    @property
+    def effort(self) -> np.ndarray:
+        """Servo torques (N m)."""
+        return self.data.actuator_force[self._act].copy()
+
+    @property
+    def command(self) -> np.ndarray:
+        return self._command.copy()
+
+    # -- commands -----------------------------------------------------------------------------
+    def validate_command(self, u: Sequence[float]) -> np.ndarray:
+        """Raise :class:`CommandError` for commands that must never reach the servos."""
+        arr = np.asarray(u, dtype=float)
+        if arr.shape != (self.n,):
+            raise CommandError(f"velocity command has {arr.size} values, expected {self.n}")
+        if not np.all(np.isfinite(arr)):
+            bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(arr))]
+            raise CommandError(f"velocity command is not finite for {', '.join(bad)}")
+        return arr
+
+    def set_command(self, u: Sequence[float]) -> np.ndarray:
+        """Validate, clamp to the speed limits and hold ``u`` until the next command."""
+        arr = self.validate_command(u)
+        self._command = np.clip(arr, -self.velocity_limits, self.velocity_limits)
+        return self._command.copy()
+
+    def hold(self) -> None:
+        """Zero velocity: what the real arm does when commands time out."""
+        self._command[:] = 0.0
+
+    def guarded(self, u: np.ndarray) -> np.ndarray:
+        """Limit the speed toward each angle limit to (distance to it) / limit_guard_time."""
+        q = self.data.qpos[self._qadr]
+        tau = self.settings.limit_guard_time
+        hi = np.maximum(self.limits.upper - q, 0.0) / tau
+        lo = np.minimum(self.limits.lower - q, 0.0) / tau
+        return np.clip(u, lo, hi)
+
+    # -- stepping -----------------------------------------------------------------------------
+    def step(self, n_steps: int = 1) -> None:
+        """Advance ``n_steps`` physics steps under the held command."""
+        mj, m, d = self._mj, self.model, self.data
+        for _ in range(n_steps):
+            d.ctrl[self._act] = self.guarded(self._command)
+            mj.mj_step(m, d)
+
+    def advance(self, duration: float) -> None:
+        """Advance by ``duration`` seconds (rounded to whole physics steps)."""
+        self.step(max(1, int(round(duration / self.model.opt.timestep))))

@@ -1,0 +1,86 @@
+"""The tracking task: end-effector, constraints and manipulability evaluated together at theta.
+
+Every method asks the same questions at a configuration (where is the end-effector, what are J_e,
+A, w_b, w_r and their gradients); :meth:`TrackingTask.evaluate` answers them from one forward
+kinematics pass so that none is computed twice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .constraints import ConstraintSet
+from .kinematics import AttachedFrame, KinematicState, Kinematics
+from .manipulability import constrained_manipulability_and_gradient, manipulability_and_gradient, manipulability, constrained_manipulability
+
+#: Rows of a 6-D twist kept by the selection S: position-only S = [I3 0], or the full pose.
+SELECTIONS: dict[str, tuple[int, ...]] = {"position": (0, 1, 2), "pose": (0, 1, 2, 3, 4, 5)}
+
+
+@dataclass
+class TaskState:
+    """Kinematic quantities at one theta; arrays are in F0 axes unless named otherwise."""
+
+    q: np.ndarray
+    kin: KinematicState
+    p_e: np.ndarray            # end-effector position
+    R_e: np.ndarray            # end-effector orientation
+    J_e: np.ndarray            # S J_e, selected rows of the world-aligned end-effector Jacobian
+    A: np.ndarray              # stacked constraint Jacobian (m x n)
+    w_b: float
+    w_r: float
+    grad_w_b: np.ndarray | None = None
+    grad_w_r: np.ndarray | None = None
+    dJ_e: np.ndarray | None = None   # (n, rows, n)
+    dA: np.ndarray | None = None     # (n, m, n)
+
+
+class TrackingTask:
+    """End-effector F_e tracking under ``constraints`` with manipulability of link ``manipulability_link``."""
+
+    def __init__(self, kinematics: Kinematics, constraints: ConstraintSet | None = None,
+                 selection: str = "position", manipulability_link: int | None = None):
+        if selection not in SELECTIONS:
+            raise ValueError(f"selection: expected one of {sorted(SELECTIONS)}, got {selection!r}")
+        self.kinematics = kinematics
+        self.constraints = constraints or ConstraintSet()
+        self.selection = selection
+        self.rows = np.array(SELECTIONS[selection])
+        if manipulability_link is None:
+            manipulability_link = self.constraints.items[0].link if self.constraints else 4
+        if not 1 <= manipulability_link <= kinematics.n:
+            raise ValueError(f"manipulability.link: expected 1..{kinematics.n}, got {manipulability_link}")
+        self.b = int(manipulability_link)
+        self.frame_b = AttachedFrame(self.b, np.eye(3), np.zeros(3))
+        self.n = kinematics.n
+        self.m = self.constraints.m
+
+    def evaluate(self, q: np.ndarray, gradients: bool = True) -> TaskState:
+        st = self.kinematics.state(q)
+        return self.evaluate_state(st, gradients)
+
+    def evaluate_state(self, st: KinematicState, gradients: bool = True) -> TaskState:
+        rows = self.rows
+        b = self.b
+        p_e, R_e = st.pose(self.kinematics.end_effector)
+        Je_full = st.point_jacobian(self.kinematics.end_effector.link, p_e)
+        Je = Je_full[rows]
+        ob = st.o[b - 1]
+        Jb_full = st.point_jacobian(b, ob)
+        Jb = Jb_full[rows, :b]
+        if not gradients:
+            A = self.constraints.jacobian(st)
+            return TaskState(st.q, st, p_e, R_e, Je, A, manipulability(Jb),
+                             constrained_manipulability(Je, A))
+        He = st.point_hessian(self.kinematics.end_effector.link, p_e, Je_full)[:, rows, :]
+        Hb = st.point_hessian(b, ob, Jb_full)[:, rows, :b]
+        A, dA = self.constraints.jacobian_and_derivative(st)
+        w_b, g_b = manipulability_and_gradient(Jb, Hb)
+        w_r, g_r = constrained_manipulability_and_gradient(Je, He, A, dA)
+        return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA)
+
+    def constraint_points(self, q_or_state) -> list[np.ndarray]:
+        st = q_or_state if isinstance(q_or_state, KinematicState) else self.kinematics.state(q_or_state)
+        return self.constraints.points(st)
