@@ -40,6 +40,9 @@ class RobotSection:
     velocity_limits: list[float] | None = setting(
         None, doc="joint speed limits; null for the URDF's (2.0 shoulder/elbow, 4.0 wrist)", unit="rad/s",
         lo=0.0, lo_open=True, length=7)
+    joint_limit_margin: float = setting(
+        0.005, doc="the methods plan within [lower + margin, upper - margin]; the sim and the robot "
+        "enforce the true range, so servo lag cannot carry a joint past it", unit="rad", lo=0.0, hi=0.2)
 
 
 @dataclass
@@ -59,9 +62,15 @@ class ConstraintSection:
                                    unit="1/s", lo=0.0, live=True)
 
     def __post_init__(self) -> None:
+        from .constraints import HolonomicConstraint
         from .trajectories import make_signal
 
-        make_signal(self.v_d, where=f"constraints.{self.name}.v_d")
+        signal = make_signal(self.v_d, where=f"constraints.{self.name}.v_d")
+        c = HolonomicConstraint(self.link, self.offset, self.D, frame=self.frame, v_d=signal,
+                                feedback_gain=self.feedback_gain, name=self.name)
+        if signal.shape not in ((), (c.m,)):
+            raise ConfigError(f"constraints.{self.name}.v_d: expected 1 or {c.m} values (one per row of D), "
+                              f"got {signal.shape[0]}")
 
 
 @dataclass
@@ -187,6 +196,9 @@ def apply_overrides(data: dict, overrides: Sequence[str] | Mapping[str, Any]) ->
         last = parts[-1]
         if isinstance(node, list):
             try:
+                if last.isdigit() and int(last) == len(node):
+                    node.append(value)     # key.N = value with N the list's length appends
+                    continue
                 node[int(last)] = value
             except (ValueError, IndexError):
                 raise ConfigError(f"{key}: no list item {last!r}") from None
@@ -219,10 +231,41 @@ def read_yaml(path: str | Path) -> dict:
     return data
 
 
+def _deep_merge(base: dict, top: Mapping[str, Any]) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in top.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def read_experiment_data(path: str | Path, _seen: tuple = ()) -> dict:
+    """Raw experiment mapping, with ``extends: other.yaml`` (merged under this file's keys) and
+    ``set: {dotted.key: value}`` (applied last) resolved, so variants stay a few lines long."""
+    p = Path(path).resolve()
+    if p in _seen:
+        raise ConfigError(f"{p}: extends itself through {' -> '.join(str(s) for s in _seen)}")
+    data = read_yaml(p)
+    parent = data.pop("extends", None)
+    sets = data.pop("set", None) or {}
+    if not isinstance(sets, Mapping):
+        raise ConfigError(f"{p}: set: expected a mapping of dotted keys to values")
+    if parent is not None:
+        if not isinstance(parent, str):
+            raise ConfigError(f"{p}: extends: expected a file name, got {parent!r}")
+        base_path = (p.parent / parent) if not Path(parent).is_absolute() else Path(parent)
+        if not base_path.is_file():
+            base_path = resolve_experiment(parent)
+        data = _deep_merge(read_experiment_data(base_path, _seen + (p,)), data)
+    return apply_overrides(data, dict(sets))
+
+
 def load_experiment(path_or_name: str | Path, overrides: Sequence[str] | Mapping[str, Any] = ()) -> ExperimentConfig:
     """Read, override and validate an experiment file; errors are one line and name the key."""
     p = resolve_experiment(path_or_name)
-    data = read_yaml(p)
+    data = read_experiment_data(p)
     data.setdefault("experiment", {})
     if isinstance(data["experiment"], dict):
         data["experiment"].setdefault("name", p.stem)

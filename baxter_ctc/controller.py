@@ -9,7 +9,7 @@ and the drift estimate that feedback needs.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -65,8 +65,11 @@ class Controller:
         vmax = (np.asarray(cfg.robot.velocity_limits) if cfg.robot.velocity_limits is not None
                 else kin.limits.velocity)
         self.velocity_limits = vmax
+        margin = cfg.robot.joint_limit_margin
+        planning_limits = replace(kin.limits, lower=kin.limits.lower + margin,
+                                  upper=kin.limits.upper - margin)
         self.method: TrackingMethod = make_method(self.method_name, self.task,
-                                                  cfg.method_params(self.method_name), kin.limits, vmax)
+                                                  cfg.method_params(self.method_name), planning_limits, vmax)
         self.T = self.method.T
         self.duration = cfg.experiment.duration
         self.trajectory: Trajectory | None = None
@@ -116,8 +119,11 @@ class Controller:
         assert self.trajectory is not None
         T = self.T
         traj = self.trajectory
+        # The command holds for the whole period, so the constraint asks for v_d's mean over it
+        # (Simpson's rule); the thesis samples v_d(t), which lags a rheonomic v_d by T/2.
+        v_mean = (self.v_d(t) + 4.0 * self.v_d(t + 0.5 * T) + self.v_d(t + T)) / 6.0
         return Reference(t=t, T=T, p_d=traj.position(t), p_d_dot=traj.velocity(t),
-                         p_d_next=traj.position(t + T), v_d=self.v_d(t) + vd_correction,
+                         p_d_next=traj.position(t + T), v_d=v_mean + vd_correction,
                          v_d_next=self.v_d(t + T) + vd_correction)
 
     # -- the control period -------------------------------------------------------------------

@@ -52,6 +52,8 @@ class BaxterSim:
         self.n = len(self.joint_names)
         self._qadr = np.array([self.model.jnt_qposadr[self.model.joint(j).id] for j in self.joint_names])
         self._dadr = np.array([self.model.jnt_dofadr[self.model.joint(j).id] for j in self.joint_names])
+        # Diagonal of the CSR mass matrix d.M: the last entry of each (lower-triangle) row.
+        self._madr = np.array([self.model.M_rowadr[i] + self.model.M_rownnz[i] - 1 for i in self._dadr])
         self._act = np.array([self.model.actuator(f"{j}_velocity").id for j in self.joint_names])
         self.velocity_limits = (self.limits.velocity if s.velocity_limits is None
                                 else np.asarray(s.velocity_limits, dtype=float))
@@ -114,11 +116,21 @@ class BaxterSim:
         self._command[:] = 0.0
 
     def guarded(self, u: np.ndarray) -> np.ndarray:
-        """Limit the speed toward each angle limit to (distance to it) / limit_guard_time."""
+        """Limit the speed toward each angle limit so that the servo can always stop in time.
+
+        Toward a limit at distance d the admissible speed is min(d / limit_guard_time,
+        sqrt(a d)), with a half the deceleration the peak torque gives the joint's current
+        inertia (diagonal of the mass matrix): the heavy shoulder needs ~0.1 rad to stop from
+        2 rad/s, far more than the exponential approach alone would leave it.
+        """
         q = self.data.qpos[self._qadr]
         tau = self.settings.limit_guard_time
-        hi = np.maximum(self.limits.upper - q, 0.0) / tau
-        lo = np.minimum(self.limits.lower - q, 0.0) / tau
+        inertia = self.data.M[self._madr]
+        a = self.limits.effort / np.maximum(inertia, 1e-9)   # half of 2 a_max d under the sqrt
+        d_hi = np.maximum(self.limits.upper - q, 0.0)
+        d_lo = np.maximum(q - self.limits.lower, 0.0)
+        hi = np.minimum(d_hi / tau, np.sqrt(a * d_hi))
+        lo = -np.minimum(d_lo / tau, np.sqrt(a * d_lo))
         return np.clip(u, lo, hi)
 
     # -- stepping -----------------------------------------------------------------------------

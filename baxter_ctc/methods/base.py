@@ -34,8 +34,8 @@ class Reference:
     p_d: np.ndarray            # p_d(t)
     p_d_dot: np.ndarray        # dp_d/dt (t), the feed-forward term
     p_d_next: np.ndarray       # p_d(t + T), the SQP's one-period prediction target
-    v_d: np.ndarray            # constraint right-hand side at t (with feedback correction)
-    v_d_next: np.ndarray       # the same at t + T
+    v_d: np.ndarray            # constraint right-hand side: mean of v_d over [t, t + T] + feedback
+    v_d_next: np.ndarray       # v_d(t + T) + feedback, for the SQP's end-of-period form (3.84b)
 
 
 @dataclass

@@ -9,8 +9,9 @@ The thesis splits the null-space terms between (3.12) (mu_r on the free velociti
 (mu_b projected by I - J_b^+ J_b). With position-only S that second projector lets joints 1..b
 move the end-effector, so both gradients are projected together into ker [J_e; A], which moves
 neither the end-effector nor the constrained point. Several constraints stack into A. Velocity
-limits are met by scaling the whole command (direction kept), angle limits by the beta term and
-the one-period bound of the base class.
+limits are met by first shrinking the null-space term, then scaling the task term (its direction
+kept); ``velocity_limiting: clip`` clips joint by joint as the thesis does. Angle limits are met by
+the beta term and by the one-period bound of the base class.
 """
 
 from __future__ import annotations
@@ -33,8 +34,9 @@ class KCParams(MethodParams):
     k_b: float = setting(0.0, doc="k_b, gain on grad w_b (3.15)", lo=0.0, live=True)
     k_r: float = setting(0.0, doc="k_r, gain on grad w_r (3.16)", lo=0.0, live=True)
     k_q: float = setting(0.0, doc="K_0, gain on the joint-limit index beta (Table 3.4)", lo=0.0, live=True)
-    velocity_limiting: str = setting("scale", doc="keep within the speed limits by scaling the whole "
-                                     "command, or by clipping each joint (thesis)", choices=("scale", "clip"))
+    velocity_limiting: str = setting("scale", doc="keep within the speed limits by shrinking the "
+                                     "null-space term, then the task term, or by clipping each joint "
+                                     "(thesis)", choices=("scale", "clip"))
 
 
 def joint_limit_gradient(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -66,6 +68,7 @@ class KinematicControl(TrackingMethod):
         Jr = Je @ N
         Jr_pinv = np.linalg.pinv(Jr, rcond=1e-8)
         u_f = Jr_pinv @ (u_p - Je @ u0)
+        u_task = u0 + N @ u_f
         mu = np.zeros(self.n)
         if p.k_b:
             mu += p.k_b * ts.grad_w_b
@@ -73,13 +76,26 @@ class KinematicControl(TrackingMethod):
             mu += p.k_r * ts.grad_w_r
         if p.k_q:
             mu += p.k_q * joint_limit_gradient(q, self.limits.lower, self.limits.upper)
+        u_null = np.zeros(self.n)
         if np.any(mu):
             z = N.T @ mu
-            u_f = u_f + z - Jr_pinv @ (Jr @ z)
-        u = u0 + N @ u_f
-        status = "ok"
-        peak = np.max(np.abs(u) / self.vmax)
-        if peak > 1.0:
-            status = "velocity-limited"
-            u = u / peak if p.velocity_limiting == "scale" else np.clip(u, -self.vmax, self.vmax)
-        return u, StepInfo(status=status, iterations=1)
+            u_null = N @ (z - Jr_pinv @ (Jr @ z))
+        return self._limit(u_task, u_null, p.velocity_limiting)
+
+    def _limit(self, u_task: np.ndarray, u_null: np.ndarray, mode: str) -> tuple[np.ndarray, StepInfo]:
+        """Meet the speed limits, giving way in the secondary (null-space) term first."""
+        vmax = self.vmax
+        u = u_task + u_null
+        if np.all(np.abs(u) <= vmax):
+            return u, StepInfo(status="ok", iterations=1)
+        if mode == "clip":   # the thesis: clip each joint, whatever that does to the task
+            return np.clip(u, -vmax, vmax), StepInfo(status="velocity-clipped", iterations=1)
+        if np.all(np.abs(u_task) <= vmax):
+            # largest s in [0, 1] with |u_task + s u_null| <= vmax, joint by joint
+            with np.errstate(divide="ignore", invalid="ignore"):
+                room = np.where(u_null > 0, (vmax - u_task) / u_null,
+                                np.where(u_null < 0, (-vmax - u_task) / u_null, np.inf))
+            s = float(np.clip(np.min(room), 0.0, 1.0))
+            return u_task + s * u_null, StepInfo(status="null-space term scaled", iterations=1)
+        peak = float(np.max(np.abs(u_task) / vmax))
+        return u_task / peak, StepInfo(status="velocity-limited", iterations=1)

@@ -21,6 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import osqp
+import scipy.sparse as sp
 
 from ..schema import setting
 from ..task import TaskState
@@ -105,8 +107,6 @@ class QuadraticProgramming(TrackingMethod):
 
     def _setup(self, P: np.ndarray, c: np.ndarray, M: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
         """Build OSQP once with dense patterns (explicit zeros kept), so updates keep the structure."""
-        import osqp
-        import scipy.sparse as sp
 
         n, r = self.n, M.shape[0]
         p: QPParams = self.params  # type: ignore[assignment]
@@ -121,7 +121,7 @@ class QuadraticProgramming(TrackingMethod):
         Am = sp.csc_matrix((self._A_values(M), indices, indptr), shape=(r + n, n))
         self._solver = osqp.OSQP()
         self._solver.setup(
-            Pm, c, Am, lo, hi, verbose=False, warm_starting=True, polishing=True,
+            Pm, c, Am, lo, hi, verbose=False, warm_starting=True, polishing=True, raise_error=False,
             eps_abs=p.eps, eps_rel=p.eps, max_iter=p.max_iter, polish_refine_iter=5,
         )
 
@@ -132,8 +132,6 @@ class QuadraticProgramming(TrackingMethod):
         return out.ravel()
 
     def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
-        import osqp
-
         p: QPParams = self.params  # type: ignore[assignment]
         n = self.n
         g, H = self.objective_model(q, ts)

@@ -4,9 +4,17 @@ Predict one period ahead with the nonlinear kinematics, theta' = theta + u T:
 
 min_u  -[(1 - alpha) w_b(theta') + alpha w_r(theta')] / T          (3.81)-(3.83)
 s.t.   p_d(t + T) - FK(theta') = 0                                 (3.84a), (3.85)
-       A(theta') u = v_d(t + T)                                    (3.84b), every constraint
+       A(theta'') u = v_d(t + T)                                   (3.84b), every constraint
        theta^- <= theta' <= theta^+,  -vmax <= u <= vmax           (3.84c-d), as variable bounds
        |u - u_prev| <= epsilon                                     trust region, also as bounds
+
+The thesis evaluates (3.84b) at the end of the period, theta'' = theta'. A constant u then keeps
+A u = v_d only at the period's end, and the point drifts in between by about T^2/2 dA/dt u per
+period. With ``constraint_at: midpoint`` (default) theta'' = theta + u T / 2, which makes the
+period's mean constraint velocity right to second order; ``end`` is the thesis' choice.
+
+If the trust region leaves no feasible command (after a fallback, or a sharp turn), the step is
+solved again without it before falling back.
 
 The objective is divided by T (a rate, not a change over one step) so that its size does not
 shrink with T and SLSQP's stopping test stays meaningful; the minimiser is unchanged. w_r is
@@ -21,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import minimize
 
 from ..schema import setting
 from ..task import TaskState
@@ -33,8 +42,14 @@ class SQPParams(MethodParams):
     alpha: float = setting(0.5, doc="alpha, weight of w_r against w_b (3.83)", lo=0.0, hi=1.0, live=True)
     epsilon: float = setting(0.1, doc="epsilon, trust region |u - u_prev| per step", unit="rad/s",
                              lo=0.0, lo_open=True, live=True)
+    damping: float = setting(1.0, doc="lambda, weight of ||u||^2/2 added to the objective (0 = thesis); "
+                             "turns the bang-bang search inside the trust region into a smooth "
+                             "gradient flow", lo=0.0, live=True)
     objective: str = setting("manipulability", doc="maximise the manipulability (3.83), or minimise "
                              "||u||^2 (preliminary experiment)", choices=("manipulability", "min_norm"))
+    constraint_at: str = setting("midpoint", doc="where A(theta + s u T) is evaluated in (3.84b): "
+                                 "the period's midpoint (s = 1/2) or its end (s = 1, thesis)",
+                                 choices=("midpoint", "end"))
     solver: str = setting("slsqp", doc="SciPy's SLSQP (the thesis' solver)", choices=("slsqp",))
     max_iter: int = setting(50, doc="iteration limit per step", lo=1)
     ftol: float = setting(1e-10, doc="SLSQP stopping tolerance on the objective", lo=1e-16, hi=1e-2)
@@ -45,16 +60,17 @@ class SQPParams(MethodParams):
 class _Prediction:
     """Caches the task evaluated at theta + u T for the last u SLSQP asked about."""
 
-    def __init__(self, method: "SequentialQuadraticProgramming", q: np.ndarray):
+    def __init__(self, method: "SequentialQuadraticProgramming", q: np.ndarray, scale: float = 1.0):
         self.method = method
         self.q = q
+        self.step = scale * method.T
         self.key: bytes | None = None
         self.ts: TaskState | None = None
 
-    def at(self, u: np.ndarray) -> TaskState:
+    def at(self, u: np.ndarray, gradients: bool = True) -> TaskState:
         key = u.tobytes()
-        if key != self.key:
-            self.ts = self.method.task.evaluate(self.q + u * self.method.T, gradients=True)
+        if key != self.key or (gradients and self.ts is not None and self.ts.dA is None):
+            self.ts = self.method.task.evaluate(self.q + u * self.step, gradients=gradients)
             self.key = key
         return self.ts  # type: ignore[return-value]
 
@@ -67,51 +83,69 @@ class SequentialQuadraticProgramming(TrackingMethod):
         return False  # it evaluates its own at theta + u T
 
     def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
-        from scipy.optimize import minimize
+        p: SQPParams = self.params  # type: ignore[assignment]
+        lo, hi = self.velocity_bounds(q)
+        tlo = np.maximum(lo, self.u_prev - p.epsilon)
+        thi = np.minimum(hi, self.u_prev + p.epsilon)
+        attempts = [(tlo, thi)] if np.all(tlo <= thi) else []
+        attempts.append((lo, hi))
+        iterations = 0
+        for k, (blo, bhi) in enumerate(attempts):
+            u, ok, status, nit = self._solve_within(q, ref, blo, bhi)
+            iterations += nit
+            if ok:
+                if k == len(attempts) - 1 and len(attempts) > 1:
+                    status = "ok (trust region relaxed)"
+                return u, StepInfo(status=status, iterations=iterations)
+        return u, StepInfo(status=status, iterations=iterations, fallback=True)
 
+    def _solve_within(self, q: np.ndarray, ref: Reference, blo: np.ndarray,
+                      bhi: np.ndarray) -> tuple[np.ndarray, bool, str, int]:
         p: SQPParams = self.params  # type: ignore[assignment]
         T = self.T
         a = p.alpha
         pred = _Prediction(self, q)
+        mid = _Prediction(self, q, scale=0.5) if p.constraint_at == "midpoint" else pred
+        s_c = 0.5 if p.constraint_at == "midpoint" else 1.0
         min_norm = p.objective == "min_norm"
+        constrained = self.task.m > 0
+
+        lam = p.damping
 
         def f(u):
             if min_norm:
                 return 0.5 * float(u @ u)
             s = pred.at(u)
-            return -((1 - a) * s.w_b + a * s.w_r) / T
+            return -((1 - a) * s.w_b + a * s.w_r) / T + 0.5 * lam * float(u @ u)
 
         def df(u):
             if min_norm:
                 return u.copy()
             s = pred.at(u)
-            return -((1 - a) * s.grad_w_b + a * s.grad_w_r)
+            return -((1 - a) * s.grad_w_b + a * s.grad_w_r) + lam * u
 
         def ceq(u):
-            s = pred.at(u)
-            r = ref.p_d_next - s.p_e
-            if s.A.shape[0]:
-                r = np.concatenate((r, s.A @ u - ref.v_d_next))
+            r = ref.p_d_next - pred.at(u, gradients=not min_norm).p_e
+            if constrained:
+                c = mid.at(u)
+                r = np.concatenate((r, c.A @ u - (ref.v_d if s_c < 1.0 else ref.v_d_next)))
             return r
 
         def dceq(u):
-            s = pred.at(u)
-            rows = [-T * s.J_e[:3]]
-            if s.A.shape[0]:
-                # d/du [A(theta + uT) u] = A + T [dA/dtheta_i u]_i
-                rows.append(s.A + T * np.einsum("imn,n->mi", s.dA, u))
+            rows = [-T * pred.at(u, gradients=not min_norm).J_e[:3]]
+            if constrained:
+                c = mid.at(u)
+                # d/du [A(theta + s u T) u] = A + s T [dA/dtheta_i u]_i
+                rows.append(c.A + s_c * T * np.einsum("imn,n->mi", c.dA, u))
             return np.vstack(rows)
 
-        lo, hi = self.velocity_bounds(q)
-        tlo, thi = np.maximum(lo, self.u_prev - p.epsilon), np.minimum(hi, self.u_prev + p.epsilon)
-        if np.any(tlo > thi):   # the last command lies outside today's bounds: drop the trust region
-            tlo, thi = lo, hi
-        u0 = np.clip(self.u_prev, tlo, thi)
-        res = minimize(f, u0, jac=df, method="SLSQP", bounds=list(zip(tlo, thi)),
+        u0 = np.clip(self.u_prev, blo, bhi)
+        res = minimize(f, u0, jac=df, method="SLSQP", bounds=list(zip(blo, bhi)),
                        constraints=[{"type": "eq", "fun": ceq, "jac": dceq}],
                        options={"maxiter": p.max_iter, "ftol": p.ftol})
         u = np.asarray(res.x, dtype=float)
         residual = float(np.max(np.abs(ceq(u)))) if np.all(np.isfinite(u)) else np.inf
-        ok = bool(res.success) and residual <= p.feasibility_tol
-        status = "ok" if ok else f"{res.message} (residual {residual:.2e})"
-        return u, StepInfo(status=status, iterations=int(res.nit), fallback=not ok)
+        # A feasible iterate is a valid command even when SLSQP stopped short of optimality.
+        ok = residual <= p.feasibility_tol and np.all(u >= blo - 1e-12) and np.all(u <= bhi + 1e-12)
+        status = "ok" if res.success and ok else f"{res.message} (residual {residual:.2e})"
+        return u, bool(ok), status, int(res.nit)

@@ -24,12 +24,12 @@ methods:
   kc:
     T: 0.05
     K_p: [2.5, 3.0, 3.75]
-    k_b: 500.0
-    k_r: 5.0
+    k_b: 100.0              # the thesis gives no KC gains here (KC failed on the robot);
+    k_r: 2.0                # these keep KC inside the joint limits from the singular theta_3 = pi/2
   qp:
     T: 0.012
     k_1: 6.0
-    alpha_b: 2.0
+    alpha_b: 2.0            # thesis' second QP setting; no QP result is given for this run
     alpha_r: 0.2
   sqp:
     T: 0.05

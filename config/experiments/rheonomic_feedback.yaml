@@ -1,0 +1,7 @@
+# Beyond the thesis: the rheonomic experiment with position-level constraint feedback. v_d is
+# corrected by -k_c times the accumulated drift, so F_c returns to the surface it started on.
+extends: rheonomic.yaml
+experiment:
+  name: rheonomic_feedback
+set:
+  constraints.0.feedback_gain: 2.0    # k_c, 1/s

@@ -1,0 +1,24 @@
+# Default parameters of the recorder node (baxter_ctc/nodes/recorder_node.py).
+#   python -m baxter_ctc.nodes.recorder_node --ros-args --params-file config/recorder.yaml
+# `recorder:` matches the node name; `/**:` (any node) works as well.
+recorder:
+  ros__parameters:
+    # Bag directory to create (must not exist or be empty). '' means
+    # bags/run_<YYYYmmdd_HHMMSS> relative to the working directory.
+    bag_dir: ''
+    # Absolute topic names. Types are discovered from the graph; a topic is
+    # subscribed as soon as it has a publisher, even if it appears late.
+    topics:
+      - /joint_states
+      - /velocity_controller/commands
+    # Also record every topic under controller_diagnostics_prefix, as it appears.
+    all_controller_diagnostics: true
+    controller_diagnostics_prefix: /controller/
+    # MCAP chunk compression: 'none' or 'zstd'.
+    compression: none
+    # At most this much recording is lost if the recorder is killed hard (SIGKILL).
+    flush_period_s: 0.25
+    # How often the ROS graph is polled for new topics.
+    discovery_period_s: 0.2
+    # true: log times are sim time from /clock (set it when the sim publishes /clock).
+    use_sim_time: false

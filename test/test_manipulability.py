@@ -1,0 +1,118 @@
+"""w_b and w_r: the thesis' properties, the exact gradients, and the well-posed J_r."""
+
+import math
+
+import numpy as np
+import pytest
+
+from baxter_ctc.constraints import ConstraintSet, HolonomicConstraint, null_space_basis
+from baxter_ctc.kinematics import Kinematics
+from baxter_ctc.manipulability import (constrained_jacobian, constrained_manipulability,
+                                       manipulability)
+from baxter_ctc.task import TrackingTask
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return Kinematics()
+
+
+@pytest.fixture(scope="module")
+def thesis_task(kin):
+    c = HolonomicConstraint(4, [0.05, 0, 0], [[1, 0, 0, 0, 0, 0]])
+    return TrackingTask(kin, ConstraintSet([c]))
+
+
+def test_w_b_depends_on_theta3_only(thesis_task):
+    rng = np.random.default_rng(11)
+    base = np.array([0.3, -0.4, 0.7, 1.1, 0.2, 0.3, 0.1])
+    w0 = thesis_task.evaluate(base, gradients=False).w_b
+    for _ in range(10):
+        q = base.copy()
+        q[[0, 1, 3, 4, 5, 6]] = rng.uniform(-1.0, 1.0, 6)
+        q[3] = rng.uniform(0.1, 2.5)
+        assert thesis_task.evaluate(q, gradients=False).w_b == pytest.approx(w0, rel=1e-9)
+
+
+def test_w_b_zeros_and_peak(thesis_task):
+    q = np.array([0.2, -0.3, 0.0, 0.9, 0.0, 0.5, 0.0])
+    for t3, expected in [(0.0, 0.0), (math.pi / 2, 0.0), (-math.pi / 2, 0.0)]:
+        q[2] = t3
+        # sqrt(det) turns round-off into ~1e-10: "zero" means below 1e-8, 6e-5 of the 1.64e-4 peak.
+        assert thesis_task.evaluate(q, gradients=False).w_b == pytest.approx(expected, abs=1e-8)
+    q[2] = math.pi / 4
+    assert thesis_task.evaluate(q, gradients=False).w_b == pytest.approx(1.64e-4, rel=0.01)
+
+
+def _central(task, q, h=1e-5):
+    gb, gr = np.zeros(7), np.zeros(7)
+    for i in range(7):
+        e = np.zeros(7)
+        e[i] = h
+        a, b = task.evaluate(q + e, gradients=False), task.evaluate(q - e, gradients=False)
+        gb[i] = (a.w_b - b.w_b) / (2 * h)
+        gr[i] = (a.w_r - b.w_r) / (2 * h)
+    return gb, gr
+
+
+def _random_nonsingular(task, rng, n):
+    lim = task.kinematics.limits
+    out = []
+    while len(out) < n:
+        q = rng.uniform(lim.lower, lim.upper)
+        ts = task.evaluate(q, gradients=False)
+        if ts.w_b > 1e-5 and ts.w_r > 1e-3:
+            out.append(q)
+    return out
+
+
+def test_gradients_match_central_differences(thesis_task):
+    rng = np.random.default_rng(12)
+    for q in _random_nonsingular(thesis_task, rng, 50):
+        ts = thesis_task.evaluate(q)
+        gb, gr = _central(thesis_task, q)
+        assert np.linalg.norm(ts.grad_w_b - gb) <= 1e-5 * np.linalg.norm(gb)
+        assert np.linalg.norm(ts.grad_w_r - gr) <= 1e-5 * np.linalg.norm(gr)
+
+
+@pytest.mark.parametrize("b, offset, D, frame", [
+    (2, [0.0, 0.05, 0.1], [[0, 0, 1, 0, 0, 0]], "body"),
+    (5, [0.0, 0.0, 0.1], [[1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 1]], "body"),
+    (6, [0.05, 0.0, 0.0], [[0, 1, 0, 0, 0, 0], [0, 0, 0, 1, 0, 0]], "world"),
+    (3, [0.0, 0.0, 0.2], [[0.6, 0.8, 0, 0, 0, 0]], "world"),
+])
+def test_gradients_for_other_constraints_and_pose_selection(kin, b, offset, D, frame):
+    rng = np.random.default_rng(13 + b)
+    for selection in ("position", "pose"):
+        c = HolonomicConstraint(b, offset, D, frame=frame)
+        task = TrackingTask(kin, ConstraintSet([c]), selection=selection, manipulability_link=b)
+        for q in _random_nonsingular(task, rng, 5):
+            ts = task.evaluate(q)
+            gb, gr = _central(task, q)
+            if np.linalg.norm(gb) > 0:
+                assert np.linalg.norm(ts.grad_w_b - gb) <= 1e-5 * np.linalg.norm(gb)
+            assert np.linalg.norm(ts.grad_w_r - gr) <= 1e-5 * max(np.linalg.norm(gr), 1e-12)
+
+
+def test_w_r_is_the_constrained_jacobian_manipulability(thesis_task):
+    """w_r = w(J_e N_A) for any orthonormal basis N_A (the well-posed (2.48))."""
+    rng = np.random.default_rng(14)
+    q = _random_nonsingular(thesis_task, rng, 1)[0]
+    ts = thesis_task.evaluate(q)
+    Jr = constrained_jacobian(ts.J_e, ts.A)
+    assert Jr.shape == (3, 6)  # 6 x (n - m) in the thesis, position rows selected
+    assert manipulability(Jr) == pytest.approx(ts.w_r, rel=1e-10)
+    N = null_space_basis(ts.A, 7)
+    Qrot, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    assert manipulability(ts.J_e @ N @ Qrot) == pytest.approx(ts.w_r, rel=1e-10)
+    assert constrained_manipulability(ts.J_e, ts.A) == pytest.approx(ts.w_r, rel=1e-12)
+
+
+def test_thesis_configuration_w_r_range(thesis_task):
+    q = np.array([math.pi / 6, -math.pi / 6, math.pi / 3, math.pi / 4, -math.pi / 3, math.pi / 4, 0])
+    ts = thesis_task.evaluate(q)
+    assert 0.09 <= ts.w_r <= 0.16
+
+
+def test_more_rows_than_columns_is_zero():
+    assert manipulability(np.ones((4, 3))) == 0.0

@@ -1,0 +1,96 @@
+"""KC, QP and SQP against the MuJoCo sim: short runs of every experiment, fallbacks, many constraints."""
+
+import numpy as np
+import pytest
+
+from baxter_ctc.config import load_experiment
+from baxter_ctc.controller import Controller
+from baxter_ctc.experiment import run_experiment
+from baxter_ctc.methods import registry
+
+EXPERIMENTS = ["preliminary", "scleronomic", "rheonomic", "scleronomic_feedback", "rheonomic_feedback"]
+
+
+def _check_acceptance(m, constrained):
+    for axis in "xyz":
+        assert m[axis]["rms"] <= 0.2e-3, (axis, m[axis]["rms"])
+    assert m["max_error"] <= 1e-3
+    assert m["joint_limit_violations"] == 0 and m["nan_free"]
+    assert m["fallbacks"] <= 0.005 * m["samples"]
+    if constrained:
+        assert m["constraint"]["rms_velocity_error"] <= 1e-3
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+@pytest.mark.parametrize("method", ["kc", "qp", "sqp"])
+def test_short_run_meets_the_accuracy_targets(experiment, method):
+    cfg = load_experiment(experiment)
+    r = run_experiment(cfg, method, duration=3.0)
+    m = r.metrics
+    assert m["T"] == cfg.methods[method].T
+    _check_acceptance(m, bool(cfg.constraints))
+    if experiment.endswith("feedback"):
+        assert m["constraint"]["max_drift"] <= 0.1e-3
+
+
+def test_registry_lists_the_three_methods():
+    assert set(registry()) >= {"kc", "qp", "sqp"}
+
+
+@pytest.mark.parametrize("method", ["kc", "qp", "sqp"])
+def test_two_constraints_at_once(method):
+    cfg = load_experiment("scleronomic", [
+        "constraints.1={name: wrist, link: 6, offset: [0.0, 0.0, 0.0], D: [[0, 0, 1, 0, 0, 0]], frame: body}"])
+    r = run_experiment(cfg, method, duration=2.0)
+    m = r.metrics
+    _check_acceptance(m, True)
+    vc = r.derived["vc"] - r.derived["vd"]
+    assert vc.shape[1] == 2
+    assert np.sqrt(np.mean(vc[:, 1] ** 2)) <= 1e-3   # the wrist centre along its own z
+
+
+@pytest.mark.parametrize("method", ["kc", "qp", "sqp"])
+def test_unreachable_target_falls_back_to_a_bounded_command(method):
+    """A 2 m jump in 0.5 s is beyond the arm: each method must stay finite, bounded and in limits."""
+    cfg = load_experiment("scleronomic", ["trajectory={type: line, displacement: [2.0, 0.0, 0.0], duration: 0.5}"])
+    r = run_experiment(cfg, method, duration=1.0)
+    s = r.series
+    assert np.all(np.isfinite(s.u))
+    assert np.all(np.abs(s.u) <= np.array([2, 2, 2, 2, 4, 4, 4]) + 1e-12)
+    assert r.metrics["joint_limit_violations"] == 0
+    if method != "kc":   # KC has no notion of infeasibility: it saturates instead
+        assert r.metrics["fallbacks"] > 0
+
+
+def test_qp_thesis_finite_differences_variant_runs():
+    cfg = load_experiment("scleronomic", ["methods.qp.derivatives=thesis"])
+    r = run_experiment(cfg, "qp", duration=0.5)
+    _check_acceptance(r.metrics, True)
+
+
+def test_sqp_thesis_end_of_period_constraint_variant_runs():
+    cfg = load_experiment("scleronomic", ["methods.sqp.constraint_at=end", "methods.sqp.damping=0"])
+    r = run_experiment(cfg, "sqp", duration=1.0)
+    assert r.metrics["nan_free"] and r.metrics["joint_limit_violations"] == 0
+
+
+def test_live_gain_change_changes_the_command():
+    cfg = load_experiment("scleronomic")
+    c = Controller(cfg, "kc")
+    q0 = np.asarray(cfg.initial_joint_angles)
+    c.start(q0)
+    q = q0 + 0.01
+    u1 = c.step(q, 0.1).u
+    params = cfg.methods["kc"]
+    from dataclasses import replace
+    c.update_method_params(replace(params, K_p=[0.0, 0.0, 0.0]))
+    u2 = c.step(q, 0.1).u
+    assert not np.allclose(u1, u2)
+
+
+def test_batch_runs_are_deterministic():
+    cfg = load_experiment("scleronomic")
+    a = run_experiment(cfg, "kc", duration=1.0).series
+    b = run_experiment(cfg, "kc", duration=1.0).series
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.u, b.u)

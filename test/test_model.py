@@ -1,0 +1,92 @@
+"""The Baxter model: the URDF's check values, and MuJoCo and Pinocchio agreeing on the same file."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from baxter_ctc.kinematics import Kinematics
+from baxter_ctc.model import (DEFAULT_KV, RIGHT_ARM_JOINTS, build_mujoco_model, export_mjcf,
+                              read_limits)
+
+PI = math.pi
+# baxter.md check values, mm in frame base.
+CHECKS = [
+    ([0, 0, 0, 0, 0, 0, 0], (797.5, -992.5, 321.0), (882.3, -1077.3, 321.0)),
+    ([PI / 6, -PI / 6, PI / 3, PI / 4, -PI / 3, PI / 4, 0], (982.2, -125.6, 409.0), (1070.4, -106.6, 329.9)),
+    ([0, -PI / 6, PI / 2, PI / 4, -PI / 3, PI / 4, 0], (943.9, -418.6, 612.2), (1051.9, -399.3, 563.6)),
+]
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return Kinematics()
+
+
+@pytest.mark.parametrize("q, hand, gripper", CHECKS)
+def test_forward_kinematics_matches_check_values(kin, q, hand, gripper):
+    st = kin.state(np.array(q, dtype=float))
+    p_hand, _ = st.pose(kin.attached_frame("right_hand"))
+    p_grip, _ = st.pose(kin.end_effector)
+    # The check values are given to 0.1 mm; allow that rounding.
+    assert np.max(np.abs(p_hand * 1000 - hand)) <= 0.1
+    assert np.max(np.abs(p_grip * 1000 - gripper)) <= 0.1
+
+
+def test_limits_come_from_the_urdf():
+    lim = read_limits()
+    assert lim.names == RIGHT_ARM_JOINTS
+    np.testing.assert_allclose(lim.velocity, [2, 2, 2, 2, 4, 4, 4])
+    np.testing.assert_allclose(lim.effort, [50, 50, 50, 50, 15, 15, 15])
+    np.testing.assert_allclose(lim.damping, 0.7)
+    assert lim.lower[3] == pytest.approx(-0.05) and lim.upper[3] == pytest.approx(2.618)
+
+
+def test_mujoco_model_has_velocity_servos_and_gravity_compensation():
+    m = build_mujoco_model()
+    assert m.opt.timestep == pytest.approx(0.001)
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert m.nu == 7
+    lim = read_limits()
+    for i, name in enumerate(RIGHT_ARM_JOINTS):
+        a = m.actuator(f"{name}_velocity")
+        assert m.actuator_trnid[a.id, 0] == m.joint(name).id
+        assert m.actuator_gainprm[a.id, 0] == pytest.approx(DEFAULT_KV[i])
+        assert m.actuator_forcerange[a.id].tolist() == pytest.approx([-lim.effort[i], lim.effort[i]])
+        assert m.jnt_range[m.joint(name).id].tolist() == pytest.approx([lim.lower[i], lim.upper[i]])
+    assert m.body_gravcomp[m.body("right_upper_shoulder").id] == 1.0
+    off = build_mujoco_model(gravity_compensation=False)
+    assert off.body_gravcomp.max() == 0.0
+    for site in ("right_gripper", "right_hand", "constraint_point"):
+        assert m.site(site).id >= 0
+
+
+def test_mujoco_and_pinocchio_agree_on_positions_and_jacobians(kin):
+    m = build_mujoco_model()
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(7)
+    lim = kin.limits
+    sites = {"right_gripper": kin.end_effector,
+             "constraint_point": kin.attached_frame(4, (0.05, 0.0, 0.0))}
+    jacp = np.zeros((3, m.nv))
+    jacr = np.zeros((3, m.nv))
+    for _ in range(50):
+        q = rng.uniform(lim.lower, lim.upper)
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        st = kin.state(q)
+        for site, frame in sites.items():
+            sid = m.site(site).id
+            p, _ = st.pose(frame)
+            np.testing.assert_allclose(d.site_xpos[sid], p, atol=1e-9)
+            mujoco.mj_jacSite(m, d, jacp, jacr, sid)
+            J = st.point_jacobian(frame.link, p)
+            np.testing.assert_allclose(jacp, J[:3], atol=1e-9)
+            np.testing.assert_allclose(jacr, J[3:], atol=1e-9)
+
+
+def test_export_mjcf_round_trips(tmp_path):
+    out = export_mjcf(tmp_path / "baxter.xml")
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert m.nu == 7 and m.njnt == 7

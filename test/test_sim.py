@@ -1,0 +1,81 @@
+"""The MuJoCo Baxter as a velocity-servoed plant: step response, limits, gravity, bad commands."""
+
+import math
+
+import numpy as np
+import pytest
+
+from baxter_ctc.sim import BaxterSim, CommandError, SimSettings
+
+Q0 = np.array([math.pi / 6, -math.pi / 6, math.pi / 3, math.pi / 4, -math.pi / 3, math.pi / 4, 0.0])
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return BaxterSim(SimSettings(), Q0)
+
+
+@pytest.mark.parametrize("joint", range(7))
+def test_velocity_step_is_reached_within_20_ms(sim, joint):
+    sim.reset(Q0)
+    u = np.zeros(7)
+    u[joint] = 0.2
+    sim.set_command(u)
+    sim.step(20)
+    assert sim.qd[joint] == pytest.approx(0.2, rel=0.05)
+
+
+@pytest.mark.parametrize("joint", range(7))
+@pytest.mark.parametrize("direction", (+1, -1))
+def test_joint_never_passes_its_limit(sim, joint, direction):
+    sim.reset(Q0)
+    u = np.zeros(7)
+    u[joint] = direction * 10.0      # clamped to the speed limit, aimed at the limit
+    sim.set_command(u)
+    worst = 0.0
+    for _ in range(400):             # 4 s: long enough to reach every limit at full speed
+        sim.step(10)
+        q = sim.q[joint]
+        worst = max(worst, q - sim.limits.upper[joint], sim.limits.lower[joint] - q)
+    assert worst <= 0.01
+    limit = sim.limits.upper[joint] if direction > 0 else sim.limits.lower[joint]
+    assert abs(sim.q[joint] - limit) < 0.02   # it did get there
+
+
+def test_rest_under_gravity_with_compensation(sim):
+    sim.reset(Q0)
+    sim.hold()
+    sim.step(2000)
+    assert np.max(np.abs(sim.q - Q0)) < 1e-6
+
+
+def test_without_compensation_the_arm_sags():
+    s = BaxterSim(SimSettings(gravity_compensation=False), Q0)
+    s.step(1000)
+    assert np.max(np.abs(s.q - Q0)) > 1e-3
+
+
+def test_commands_are_clamped_to_speed_limits(sim):
+    sim.reset(Q0)
+    applied = sim.set_command([5, -5, 5, -5, 9, -9, 9])
+    np.testing.assert_allclose(applied, [2, -2, 2, -2, 4, -4, 4])
+
+
+@pytest.mark.parametrize("bad, message", [
+    ([float("nan")] + [0] * 6, "not finite"),
+    ([float("inf")] + [0] * 6, "not finite"),
+    ([0] * 6, "6 values"),
+])
+def test_bad_commands_are_rejected_and_the_last_safe_one_kept(sim, bad, message):
+    sim.reset(Q0)
+    sim.set_command([0.1, 0, 0, 0, 0, 0, 0])
+    with pytest.raises(CommandError, match=message):
+        sim.set_command(bad)
+    np.testing.assert_allclose(sim.command, [0.1, 0, 0, 0, 0, 0, 0])
+    sim.step(10)
+    assert np.all(np.isfinite(sim.q))
+
+
+def test_reset_rejects_angles_outside_limits(sim):
+    with pytest.raises(ValueError, match="right_e1"):
+        sim.reset([0, 0, 0, -1.0, 0, 0, 0])
