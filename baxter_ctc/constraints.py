@@ -20,7 +20,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from .kinematics import AttachedFrame, KinematicState
+from .kinematics import AttachedFrame, KinematicState, cross
 
 
 class Signal(Protocol):
@@ -100,8 +100,8 @@ class HolonomicConstraint:
         dXa = H[:, 3:, :]
         if self.frame == "body":
             k = self.link
-            zl = np.cross(st.z[:k, :, None], J[None, :3, :], axis=1)  # (k, 3, n)
-            za = np.cross(st.z[:k, :, None], J[None, 3:, :], axis=1)
+            zl = cross(st.z[:k, None, :], J[None, :3, :].transpose(0, 2, 1)).transpose(0, 2, 1)  # (k, 3, n)
+            za = cross(st.z[:k, None, :], J[None, 3:, :].transpose(0, 2, 1)).transpose(0, 2, 1)
             dXl = dXl.copy()
             dXa = dXa.copy()
             dXl[:k] -= zl

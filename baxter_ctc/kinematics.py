@@ -23,6 +23,18 @@ import numpy as np
 from .model import RIGHT_ARM_JOINTS, RIGHT_ARM_LINKS, build_pinocchio_model, read_limits, JointLimits
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis, with broadcasting; several times faster than np.cross on the
+    small arrays of a 7-joint chain, where np.cross spends its time on axis bookkeeping."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """[v]x, the cross-product matrix."""
     x, y, z = v
@@ -81,7 +93,7 @@ class KinematicState:
         """6 x n world-aligned Jacobian of point p (in F0) fixed to F_link; zero past ``link``."""
         J = np.zeros((6, self.n))
         k = link
-        J[:3, :k] = np.cross(self.z[:k], p - self.o[:k]).T
+        J[:3, :k] = cross(self.z[:k], p - self.o[:k]).T
         J[3:, :k] = self.z[:k].T
         return J
 
@@ -96,8 +108,8 @@ class KinematicState:
         n, k = self.n, link
         z = self.z[:k]
         v = J[:3, :k].T                      # (k, 3)
-        C = np.cross(z[:, None, :], v[None, :, :])   # C[a, b] = z_a x v_b, (k, k, 3)
-        Z = np.cross(z[:, None, :], z[None, :, :])   # Z[a, b] = z_a x z_b
+        C = cross(z[:, None, :], v[None, :, :])   # C[a, b] = z_a x v_b, (k, k, 3)
+        Z = cross(z[:, None, :], z[None, :, :])   # Z[a, b] = z_a x z_b
         upper = np.triu(np.ones((k, k), dtype=bool))  # i <= j
         lin = np.where(upper[:, :, None], C, np.transpose(C, (1, 0, 2)))
         strict = np.triu(np.ones((k, k), dtype=bool), 1)  # i < j

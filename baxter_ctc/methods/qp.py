@@ -121,7 +121,7 @@ class QuadraticProgramming(TrackingMethod):
         Am = sp.csc_matrix((self._A_values(M), indices, indptr), shape=(r + n, n))
         self._solver = osqp.OSQP()
         self._solver.setup(
-            Pm, c, Am, lo, hi, verbose=False, warm_starting=True, polishing=True, raise_error=False,
+            Pm, c, Am, lo, hi, verbose=False, warm_starting=True, polishing=True,
             eps_abs=p.eps, eps_rel=p.eps, max_iter=p.max_iter, polish_refine_iter=5,
         )
 
@@ -146,7 +146,7 @@ class QuadraticProgramming(TrackingMethod):
             self._setup(P, -g, M, lo, hi)
         else:
             self._solver.update(q=-g, l=lo, u=hi, Px=P[self._P_rows, self._P_cols], Ax=self._A_values(M))
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         status = res.info.status
         ok = res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
         u = np.asarray(res.x, dtype=float) if ok else None

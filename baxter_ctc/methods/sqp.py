@@ -51,7 +51,8 @@ class SQPParams(MethodParams):
                                  "the period's midpoint (s = 1/2) or its end (s = 1, thesis)",
                                  choices=("midpoint", "end"))
     solver: str = setting("slsqp", doc="SciPy's SLSQP (the thesis' solver)", choices=("slsqp",))
-    max_iter: int = setting(50, doc="iteration limit per step", lo=1)
+    max_iter: int = setting(10, doc="SLSQP iteration limit per step; a feasible last iterate is still "
+                            "used, which bounds the worst-case solve time", lo=1)
     ftol: float = setting(1e-10, doc="SLSQP stopping tolerance on the objective", lo=1e-16, hi=1e-2)
     feasibility_tol: float = setting(1e-7, doc="largest equality residual accepted without fallback "
                                      "(m, or m/s for constraints)", lo=1e-12, hi=1e-2)
