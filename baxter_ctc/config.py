@@ -338,7 +338,7 @@ def schema_markdown() -> str:
             d = "required" if f.default is REQUIRED else f.default
             rng = []
             if f.lo is not None:
-                rng.append(f">= {f.lo}")
+                rng.append(f"{'>' if f.lo_open else '>='} {f.lo}")
             if f.hi is not None:
                 rng.append(f"<= {f.hi}")
             if f.choices:

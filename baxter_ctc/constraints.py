@@ -106,7 +106,7 @@ class HolonomicConstraint:
             dXa = dXa.copy()
             dXl[:k] -= zl
             dXa[:k] -= za
-        dA = np.einsum("mr,rc,icn->imn", Dl, Rt, dXl) + np.einsum("mr,rc,icn->imn", Da, Rt, dXa)
+        dA = (Dl @ Rt) @ dXl + (Da @ Rt) @ dXa        # (m,3) @ (n,3,n) -> (n,m,n)
         return A, dA
 
 

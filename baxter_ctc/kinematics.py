@@ -55,6 +55,19 @@ def adjoint(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
+_MASKS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _masks(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(i <= j, i < j) masks for k joints, shaped (k, k, 1) to broadcast over xyz."""
+    m = _MASKS.get(k)
+    if m is None:
+        m = (np.triu(np.ones((k, k), dtype=bool))[:, :, None],
+             np.triu(np.ones((k, k), dtype=bool), 1)[:, :, None])
+        _MASKS[k] = m
+    return m
+
+
 @dataclass(frozen=True)
 class AttachedFrame:
     """A frame rigidly attached to link F_k (k = 1..n), at offset (R_off, p_off) from F_k."""
@@ -106,18 +119,24 @@ class KinematicState:
         if J is None:
             J = self.point_jacobian(link, p)
         n, k = self.n, link
-        z = self.z[:k]
-        v = J[:3, :k].T                      # (k, 3)
-        C = cross(z[:, None, :], v[None, :, :])   # C[a, b] = z_a x v_b, (k, k, 3)
-        Z = cross(z[:, None, :], z[None, :, :])   # Z[a, b] = z_a x z_b
-        upper = np.triu(np.ones((k, k), dtype=bool))  # i <= j
-        lin = np.where(upper[:, :, None], C, np.transpose(C, (1, 0, 2)))
-        strict = np.triu(np.ones((k, k), dtype=bool), 1)  # i < j
-        ang = np.where(strict[:, :, None], Z, 0.0)
+        upper, _ = _masks(k)
+        v = J[:3, :k].T                           # (k, 3)
+        C = cross(self.z[:k, None, :], v[None, :, :])   # C[a, b] = z_a x v_b, (k, k, 3)
+        lin = np.where(upper, C, C.transpose(1, 0, 2))
         H = np.zeros((n, 6, n))
-        H[:k, :3, :k] = np.transpose(lin, (0, 2, 1))
-        H[:k, 3:, :k] = np.transpose(ang, (0, 2, 1))
+        H[:k, :3, :k] = lin.transpose(0, 2, 1)
+        H[:k, 3:, :k] = self._angular_hessian()[:k, :, :k]
         return H
+
+    def _angular_hessian(self) -> np.ndarray:
+        """d z_j / d theta_i = z_i x z_j (i < j), the same for every point: computed once per state."""
+        A = self._cache.get("angular_hessian")
+        if A is None:
+            _, strict = _masks(self.n)
+            Z = cross(self.z[:, None, :], self.z[None, :, :])
+            A = np.where(strict, Z, 0.0).transpose(0, 2, 1)
+            self._cache["angular_hessian"] = A
+        return A
 
     def frame_jacobian(self, frame: AttachedFrame) -> np.ndarray:
         p, _ = self.pose(frame)

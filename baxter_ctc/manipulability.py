@@ -42,14 +42,19 @@ def manipulability_and_gradient(J: np.ndarray, dJ: np.ndarray) -> tuple[float, n
     if w < SINGULAR_W:
         return w, np.zeros(n)
     G = np.linalg.solve(J @ J.T, J)          # M^-1 J
-    return w, w * np.einsum("rc,irc->i", G, dJ)
+    return w, w * (dJ.reshape(n, -1) @ G.ravel())
 
 
 def projector(A: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Q = I - A^+ A and A^+ (A full row rank)."""
+    """Q = I - A^+ A and A^+ = A^T (A A^T)^-1 (A full row rank, as the constraint checks ensure
+    away from singular configurations; the SVD-based pinv is the fallback there)."""
     if A.shape[0] == 0:
         return np.eye(n), np.zeros((n, 0))
-    Ap = np.linalg.pinv(A)
+    G = A @ A.T
+    if np.linalg.cond(G) < 1e12:
+        Ap = np.linalg.solve(G, A).T
+    else:
+        Ap = np.linalg.pinv(A)
     return np.eye(n) - Ap @ A, Ap
 
 
@@ -80,10 +85,11 @@ def constrained_manipulability_and_gradient(Je: np.ndarray, dJe: np.ndarray,
     if w < SINGULAR_W:
         return w, np.zeros(dJe.shape[0])
     MinvJ = np.linalg.solve(M, Je)             # M^-1 Je
-    g = np.einsum("rc,irc->i", MinvJ @ Q, dJe)
+    nq = dJe.shape[0]
+    g = dJe.reshape(nq, -1) @ (MinvJ @ Q).ravel()
     if A.shape[0]:
         B = Je.T @ MinvJ
-        g = g - np.einsum("rc,irc->i", Ap.T @ B @ Q, dA)
+        g = g - dA.reshape(nq, -1) @ (Ap.T @ B @ Q).ravel()
     return w, w * g
 
 

@@ -159,6 +159,7 @@ class FieldInfo:
     lo: float | None
     hi: float | None
     choices: tuple | None
+    lo_open: bool
     live: bool
 
 
@@ -190,4 +191,5 @@ def describe(cls: type, where: str = "") -> Iterator[FieldInfo]:
             default = REQUIRED
         m = f.metadata
         yield FieldInfo(key, _type_name(tp), default, m.get("doc", ""), m.get("unit", ""),
-                        m.get("lo"), m.get("hi"), m.get("choices"), bool(m.get("live")))
+                        m.get("lo"), m.get("hi"), m.get("choices"), bool(m.get("lo_open")),
+                        bool(m.get("live")))

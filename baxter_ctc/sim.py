@@ -134,9 +134,30 @@ class BaxterSim:
         return np.clip(u, lo, hi)
 
     # -- stepping -----------------------------------------------------------------------------
+    def _guard_idle(self, n_steps: int) -> bool:
+        """True when no joint can come near enough to a limit within ``n_steps`` for the guard
+        to change the command: then MuJoCo may take all the steps in one C call."""
+        q = self.data.qpos[self._qadr]
+        reach = self.velocity_limits * n_steps * self.model.opt.timestep
+        d_hi = self.limits.upper - q - reach
+        d_lo = q - self.limits.lower - reach
+        if np.any(d_hi <= 0.0) or np.any(d_lo <= 0.0):
+            return False
+        inertia = self.data.M[self._madr]
+        # the inertia may grow a little along the way: take half the deceleration
+        a = 0.5 * self.limits.effort / np.maximum(inertia, 1e-9)
+        tau = self.settings.limit_guard_time
+        u = self._command
+        return bool(np.all(u <= np.minimum(d_hi / tau, np.sqrt(a * d_hi)))
+                    and np.all(-u <= np.minimum(d_lo / tau, np.sqrt(a * d_lo))))
+
     def step(self, n_steps: int = 1) -> None:
         """Advance ``n_steps`` physics steps under the held command."""
         mj, m, d = self._mj, self.model, self.data
+        if n_steps > 1 and self._guard_idle(n_steps):
+            d.ctrl[self._act] = self._command
+            mj.mj_step(m, d, n_steps)
+            return
         for _ in range(n_steps):
             d.ctrl[self._act] = self.guarded(self._command)
             mj.mj_step(m, d)

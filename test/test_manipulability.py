@@ -55,15 +55,17 @@ def _central(task, q, h=1e-5):
     return gb, gr
 
 
-def _random_nonsingular(task, rng, n):
+def _random_nonsingular(task, rng, n, need_b=True, need_r=True):
     lim = task.kinematics.limits
     out = []
-    while len(out) < n:
+    for _ in range(100 * n):
         q = rng.uniform(lim.lower, lim.upper)
         ts = task.evaluate(q, gradients=False)
-        if ts.w_b > 1e-5 and ts.w_r > 1e-3:
+        if (ts.w_b > 1e-5 or not need_b) and (ts.w_r > 1e-3 or not need_r):
             out.append(q)
-    return out
+            if len(out) == n:
+                return out
+    raise AssertionError("no non-singular configuration found")
 
 
 def test_gradients_match_central_differences(thesis_task):
@@ -86,12 +88,22 @@ def test_gradients_for_other_constraints_and_pose_selection(kin, b, offset, D, f
     for selection in ("position", "pose"):
         c = HolonomicConstraint(b, offset, D, frame=frame)
         task = TrackingTask(kin, ConstraintSet([c]), selection=selection, manipulability_link=b)
-        for q in _random_nonsingular(task, rng, 5):
+        rows = 3 if selection == "position" else 6
+        # F_b's origin lies on joint b's axis, so its position Jacobian has b - 1 useful columns;
+        # with fewer columns than selected rows J J^T is singular and w = 0 (up to round-off).
+        has_b = rows <= (b - 1 if selection == "position" else b)
+        has_r = rows <= 7 - c.m
+        for q in _random_nonsingular(task, rng, 5, need_b=has_b, need_r=has_r):
             ts = task.evaluate(q)
             gb, gr = _central(task, q)
-            if np.linalg.norm(gb) > 0:
+            if not has_b:
+                assert ts.w_b < 1e-9 and np.linalg.norm(ts.grad_w_b) < 1e-6
+            else:
                 assert np.linalg.norm(ts.grad_w_b - gb) <= 1e-5 * np.linalg.norm(gb)
-            assert np.linalg.norm(ts.grad_w_r - gr) <= 1e-5 * max(np.linalg.norm(gr), 1e-12)
+            if not has_r:
+                assert ts.w_r < 1e-9 and np.linalg.norm(ts.grad_w_r) < 1e-6
+            else:
+                assert np.linalg.norm(ts.grad_w_r - gr) <= 1e-5 * np.linalg.norm(gr)
 
 
 def test_w_r_is_the_constrained_jacobian_manipulability(thesis_task):

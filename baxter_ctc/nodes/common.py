@@ -1,0 +1,343 @@
+"""What sim_node and controller_node share: parameter errors, the command formats, the run loop.
+
+Both nodes speak the same three velocity-command formats, so encoding (controller) and decoding
+(sim) live side by side here and cannot drift apart:
+
+* ``float64_multi_array``: std_msgs/Float64MultiArray, one value per joint in chain order (the
+  ros2_control velocity-controller convention);
+* ``joint_state``: sensor_msgs/JointState with ``name`` and ``velocity`` (any order, stamped);
+* ``baxter``: baxter_core_msgs/JointCommand (mode VELOCITY_MODE = 2, ``names``, ``command``),
+  the real robot's interface. baxter_core_msgs is not on PyPI, so it is imported only when this
+  format is chosen.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from typing import Any, Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..sim import CommandError
+
+COMMAND_FORMATS = ('float64_multi_array', 'joint_state', 'baxter')
+EXIT_BAD_PARAMETER = 2
+BAXTER_VELOCITY_MODE = 2
+SPIN_TIMEOUT_S = 0.05   # bounds the reaction time to a signal
+
+#: Reliable, keep-last: lockstep must never lose a state or a command, and a reliable publisher
+#: also matches best-effort subscribers (plot tools, rclpy's /clock subscription).
+RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+#: Latched: a late subscriber (the recorder) still gets the one message.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class ParameterError(ValueError):
+    """A parameter the node cannot start with; printed as one line that names it."""
+
+    def __init__(self, name: str, problem: str, *, message: Optional[str] = None) -> None:
+        super().__init__(message or f"invalid parameter '{name}': {problem}")
+        self.name = name
+
+
+def one_line(text: Any) -> str:
+    """Messages from rcl and rclpy span lines; a log line must not."""
+    return ' '.join(str(text).split())
+
+
+# -- parameters ---------------------------------------------------------------------------------
+def declare(node: Any, name: str, default: Any, description: str, *, read_only: bool = True,
+            dynamic: bool = True, **extra: Any) -> Any:
+    """Declare one parameter and return its value; any rclpy complaint becomes ParameterError.
+
+    Dynamic typing lets a params file write ``1`` where ``1.0`` is meant (and the reverse); the
+    callers check types themselves, with messages that name the parameter.
+    """
+    descriptor = ParameterDescriptor(name=name, description=description, read_only=read_only,
+                                     dynamic_typing=dynamic, **extra)
+    try:
+        return node.declare_parameter(name, default, descriptor).value
+    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        raise ParameterError(name, one_line(exc)) from None
+    except ParameterException as exc:
+        raise ParameterError(name, one_line(exc)) from None
+
+
+def as_float(name: str, value: Any, *, lo: Optional[float] = None, hi: Optional[float] = None,
+             lo_open: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise ParameterError(name, f'expected a finite number, got {value!r}')
+    v = float(value)
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ParameterError(name, f"expected a value {'>' if lo_open else '>='} {lo}, got {v}")
+    if hi is not None and v > hi:
+        raise ParameterError(name, f'expected a value <= {hi}, got {v}')
+    return v
+
+
+def as_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ParameterError(name, f'expected true or false, got {value!r}')
+    return value
+
+
+def as_str(name: str, value: Any, choices: Sequence[str] = ()) -> str:
+    if not isinstance(value, str):
+        raise ParameterError(name, f'expected a string, got {value!r}')
+    if choices and value not in choices:
+        raise ParameterError(name, f"expected one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def as_floats(name: str, value: Any, n: Optional[int] = None) -> List[float]:
+    vals = list(value) if isinstance(value, (list, tuple)) or hasattr(value, 'tolist') else None
+    if vals is None or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in vals):
+        raise ParameterError(name, f'expected a list of numbers, got {value!r}')
+    if n is not None and len(vals) != n:
+        raise ParameterError(name, f'expected {n} values, got {len(vals)}')
+    if not all(np.isfinite(vals)):
+        raise ParameterError(name, f'expected finite values, got {vals}')
+    return [float(v) for v in vals]
+
+
+def as_names(name: str, value: Any, n: Optional[int] = None) -> List[str]:
+    vals = list(value) if isinstance(value, (list, tuple)) else None
+    if vals is None or not all(isinstance(v, str) and v for v in vals):
+        raise ParameterError(name, f'expected a list of names, got {value!r}')
+    if n is not None and len(vals) != n:
+        raise ParameterError(name, f'expected {n} names, got {len(vals)}')
+    if len(set(vals)) != len(vals):
+        raise ParameterError(name, f'names must be unique, got {vals}')
+    return vals
+
+
+def as_topic(name: str, value: Any) -> str:
+    topic = as_str(name, value).strip()
+    if not topic or ' ' in topic or '//' in topic or topic.endswith('/'):
+        raise ParameterError(name, f'{value!r} is not a topic name')
+    return topic
+
+
+# -- command formats ----------------------------------------------------------------------------
+def import_joint_command() -> type:
+    """baxter_core_msgs/JointCommand, or a one-line reason why it is missing."""
+    try:
+        from baxter_core_msgs.msg import JointCommand  # noqa: PLC0415 - lazy on purpose
+    except ImportError as exc:
+        raise ParameterError('command_format', '', message=(
+            f'command_format baxter needs baxter_core_msgs (not installed): {one_line(exc)}'
+        )) from None
+    return JointCommand
+
+
+def command_message_type(fmt: str) -> type:
+    if fmt == 'float64_multi_array':
+        from std_msgs.msg import Float64MultiArray
+        return Float64MultiArray
+    if fmt == 'joint_state':
+        from sensor_msgs.msg import JointState
+        return JointState
+    if fmt == 'baxter':
+        return import_joint_command()
+    raise ParameterError('command_format', f"expected one of {', '.join(COMMAND_FORMATS)}, got {fmt!r}")
+
+
+class CommandCodec:
+    """Velocity commands for a fixed list of joints, in one of the three formats."""
+
+    def __init__(self, fmt: str, joint_names: Sequence[str]) -> None:
+        self.fmt = fmt
+        self.msg_type = command_message_type(fmt)
+        self.joint_names = list(joint_names)
+        self._index = {n: i for i, n in enumerate(self.joint_names)}
+        self.n = len(self.joint_names)
+
+    def encode(self, u: np.ndarray, stamp: Any = None) -> Any:
+        """Message for command ``u`` (chain order). Callers check finiteness first."""
+        values = [float(x) for x in u]
+        msg = self.msg_type()
+        if self.fmt == 'float64_multi_array':
+            msg.data = values
+        elif self.fmt == 'joint_state':
+            if stamp is not None:
+                msg.header.stamp = stamp
+            msg.name = list(self.joint_names)
+            msg.velocity = values
+        else:
+            msg.mode = BAXTER_VELOCITY_MODE
+            msg.names = list(self.joint_names)
+            msg.command = values
+        return msg
+
+    def _by_name(self, names: Sequence[str], values: Sequence[float], what: str) -> np.ndarray:
+        names = list(names)
+        if len(values) != len(names):
+            raise CommandError(f'{what} has {len(names)} names but {len(values)} values')
+        unknown = [n for n in names if n not in self._index]
+        if unknown:
+            raise CommandError(f"{what} names unknown joint(s) {', '.join(unknown)}")
+        if len(set(names)) != len(names):
+            raise CommandError(f'{what} names a joint twice')
+        missing = [n for n in self.joint_names if n not in names]
+        if missing:
+            raise CommandError(f"{what} lacks joint(s) {', '.join(missing)}")
+        out = np.empty(self.n)
+        for name, v in zip(names, values):
+            out[self._index[name]] = v
+        return out
+
+    def decode(self, msg: Any) -> np.ndarray:
+        """Command in chain order; CommandError for anything unsafe or ambiguous."""
+        if self.fmt == 'float64_multi_array':
+            u = np.asarray(msg.data, dtype=float)
+            if u.shape != (self.n,):
+                raise CommandError(f'velocity command has {u.size} values, expected {self.n}')
+        elif self.fmt == 'joint_state':
+            u = self._by_name(msg.name, msg.velocity, 'JointState command')
+        else:
+            if msg.mode != BAXTER_VELOCITY_MODE:
+                raise CommandError(f'JointCommand mode {msg.mode} is not VELOCITY_MODE (2)')
+            u = self._by_name(msg.names, msg.command, 'JointCommand')
+        bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(u))]
+        if bad:
+            raise CommandError(f"velocity command is not finite for {', '.join(bad)}")
+        return u
+
+
+# -- run loop -----------------------------------------------------------------------------------
+class StopFlag:
+    """Set by SIGINT/SIGTERM; the spin loop checks it, so callbacks never die mid-message."""
+
+    def __init__(self) -> None:
+        self.reason: Optional[str] = None
+
+    def __bool__(self) -> bool:
+        return self.reason is not None
+
+
+def make_executor() -> Any:
+    """rclpy's EventsExecutor where available (BAXTER_CTC_EXECUTOR=single forces the classic one).
+
+    Measured here (rclpy 7.1.6): a 1 kHz timer costs 7 % of a core with the EventsExecutor and
+    24 % with SingleThreadedExecutor, which rebuilds its wait set in Python on every wake-up;
+    the realtime sim (1 kHz physics ticks, 500 Hz states) went from 70 % to 20 %.
+    """
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    if os.environ.get('BAXTER_CTC_EXECUTOR', 'events') != 'single':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def run_node(name: str, factory: Callable[[], Any], args: Optional[List[str]] = None) -> int:
+    """Init rclpy, build the node, spin until it is done or a signal arrives; return the exit code.
+
+    The node may set ``done`` (bool) and ``exit_code`` (int). Bad parameters give one line on
+    stderr and exit code 2. rclpy's own signal handlers are replaced by a flag so that a node can
+    finish what it is doing (the sim its physics step, the controller its hold commands).
+    """
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    argv = list(sys.argv if args is None else args)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - e.g. an unparsable params file
+        print(f'{name}: cannot start: {one_line(exc)}', file=sys.stderr, flush=True)
+        return EXIT_BAD_PARAMETER
+    stop = StopFlag()
+    previous: Dict[int, Any] = {}
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.reason = signal.Signals(signum).name
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        previous[signum] = signal.signal(signum, on_signal)
+    node = None
+    try:
+        try:
+            node = factory()
+        except ParameterError as exc:
+            print(f'{name}: {one_line(exc)}', file=sys.stderr, flush=True)
+            return EXIT_BAD_PARAMETER
+        executor = make_executor()
+        executor.add_node(node)
+        while not stop and not getattr(node, 'done', False) and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        closer = getattr(node, 'close', None)
+        if closer is not None:
+            closer(stop.reason or 'done')
+        return int(getattr(node, 'exit_code', 0))
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+def guarded(node: Any, callback: Callable[..., Any], on_error: Optional[Callable[[], None]] = None
+            ) -> Callable[..., Any]:
+    """A callback whose unexpected exception stops the node with exit code 1.
+
+    rclpy's EventsExecutor logs an exception raised in a callback and carries on, which would
+    leave a controller running on after a bug; here the traceback is logged, ``on_error`` runs
+    (the controller sends zero velocity), and the node ends with a one-line reason last on stderr.
+    """
+    import functools
+    import traceback
+
+    @functools.wraps(callback)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return callback(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - any bug must stop the node, loudly
+            logger = node.get_logger()
+            logger.error(traceback.format_exc())
+            if on_error is not None:
+                try:
+                    on_error()
+                except Exception:  # noqa: BLE001 - still stop
+                    logger.error(traceback.format_exc())
+            logger.fatal(f'stopping after an unexpected error in {callback.__name__}: '
+                         f'{type(exc).__name__}: {one_line(exc)}')
+            node.exit_code = 1
+            node.done = True
+            return None
+    return wrapper
+
+
+class Throttle:
+    """At most one message per ``period`` seconds per key (wall clock), with a suppressed count."""
+
+    def __init__(self, period: float = 1.0) -> None:
+        self.period = period
+        self._last: Dict[str, float] = {}
+        self._suppressed: Dict[str, int] = {}
+
+    def __call__(self, key: str) -> Optional[int]:
+        """None to stay quiet, else how many were suppressed since the last message."""
+        now = time.monotonic()
+        last = self._last.get(key)
+        if last is not None and now - last < self.period:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return None
+        self._last[key] = now
+        return self._suppressed.pop(key, 0)

@@ -1,0 +1,102 @@
+"""Smoke test of ``baxter-ctc bench``: structure and sanity of the figures, never speed targets."""
+
+import json
+import math
+
+import pytest
+
+from baxter_ctc import bench
+from baxter_ctc.bench import BenchSettings, run_bench
+
+STAT_KEYS = {"median", "p99", "max", "mean", "count"}
+
+
+def _positive_stats(st: dict) -> None:
+    assert STAT_KEYS <= set(st)
+    assert st["count"] > 0
+    for k in ("median", "p99", "max", "mean"):
+        assert math.isfinite(st[k]) and st[k] > 0, (k, st)
+    assert st["median"] <= st["p99"] <= st["max"]
+
+
+def _positive(x: float) -> None:
+    assert x is not None and math.isfinite(x) and x > 0, x
+
+
+@pytest.fixture(scope="module")
+def result() -> dict:
+    pytest.importorskip("pink")
+    s = BenchSettings(quick=True, methods=("kc",), kinematics_samples=30, fast_duration=0.06,
+                      thesis_duration=0.2, batch_duration=0.2, batch_fast=False, peer=True,
+                      peer_duration=0.06, peer_solvers=("daqp",), ros=True)
+    return run_bench(s)
+
+
+def test_json_structure(result: dict) -> None:
+    text = json.dumps(result, default=bench._json_default)
+    back = json.loads(text)
+    assert back["schema"] == bench.SCHEMA
+    for key in ("settings", "machine", "kinematics", "methods", "batch", "peer", "ros", "targets", "elapsed"):
+        assert key in back
+    m = back["machine"]
+    assert m["cpu_model"] and m["cores"] >= 1
+    assert m["versions"]["numpy"] and "env" in m["blas"]
+
+
+def test_kinematics_figures(result: dict) -> None:
+    for name in ("fk", "fk_ee_jacobian", "w_b_w_r", "w_b_w_r_gradients"):
+        st = result["kinematics"][name]
+        _positive_stats(st)
+        assert st["count"] == 30
+
+
+def test_method_runs(result: dict) -> None:
+    rows = result["methods"]
+    assert [(r["method"], r["label"]) for r in rows] == [("kc", "500 Hz"), ("kc", "thesis")]
+    for r in rows:
+        assert "error" not in r, r.get("error")
+        _positive_stats(r["solve_time"])
+        for k in ("rms_error", "max_error", "constraint_rms_velocity_error", "W_r", "real_time_factor"):
+            _positive(r[k])
+    assert rows[0]["T"] == bench.FAST_T and rows[1]["T"] == bench.THESIS_T["kc"]
+    assert rows[0]["steps"] == 30
+    b = result["batch"][0]
+    _positive(b["real_time_factor"])
+
+
+def test_peer_side_by_side(result: dict) -> None:
+    peer = result["peer"]
+    assert peer["available"], peer.get("reason")
+    names = [r["name"] for r in peer["runs"]]
+    assert names == ["pink-daqp", "kc"]
+    for r in peer["runs"]:
+        assert "error" not in r, r.get("error")
+        _positive_stats(r["step_time"])
+        _positive_stats(r["solve_time"])
+        for k in ("rms_error", "constraint_rms_velocity_error", "W_r"):
+            _positive(r[k])
+    assert peer["setup"]["p0_difference_m"] < 1e-9  # Pink's FK anchors the same trajectory
+    # The side-by-side harness reproduces run_experiment: same samples, same accuracy figures.
+    ours, ref = peer["runs"][1], result["methods"][0]
+    assert ours["steps"] == ref["steps"]
+    for k in ("rms_error", "max_error", "constraint_rms_velocity_error", "W_r"):
+        assert ours[k] == pytest.approx(ref[k], rel=1e-9)
+    ratios = peer["ratios_ours_over_pink"]["pink-daqp"]["kc"]
+    for k in ("step_time_median", "solve_time_p99", "rms_error", "constraint_rms_velocity_error", "W_r"):
+        _positive(ratios[k])
+
+
+def test_ros_hook_and_table(result: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    from baxter_ctc import launch
+
+    monkeypatch.delattr(launch, "bench_realtime", raising=False)
+    assert bench.bench_ros(True) == {"available": False, "reason": "not available"}
+    table = bench.format_table(result)
+    assert "kinematics primitives" in table and "pink-daqp" in table and "targets" in table
+
+
+def test_cli_registered() -> None:
+    from baxter_ctc.cli import build_parser
+
+    args = build_parser().parse_args(["bench", "--quick", "--out", "x.json", "--methods", "kc,sqp"])
+    assert args.func is bench.cmd_bench and args.quick and args.methods == "kc,sqp"
