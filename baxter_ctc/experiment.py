@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from .analysis import RunSeries, compute_metrics, write_timeseries
-from .config import ExperimentConfig
+from .config import ConfigError, ExperimentConfig
 from .controller import Controller, periods
 from .sim import BaxterSim, SimSettings
 
@@ -56,6 +56,8 @@ def run_experiment(cfg: ExperimentConfig, method: str | None = None, *,
         raise ValueError(f"methods.{ctrl.method_name}.T: {T} s is not a whole number of "
                          f"physics steps of {dt} s")
     dur = cfg.experiment.duration if duration is None else duration
+    if not (dur >= T and np.isfinite(dur)):
+        raise ConfigError(f"duration: expected at least one period T = {T} s, got {dur}")
     ctrl.duration = dur
     N = periods(dur, T) + 1
     n = sim.n

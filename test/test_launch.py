@@ -156,16 +156,16 @@ def test_installed_executables_run_a_launch(colcon_install: Path, ros_env: Dict[
 
 @pytest.mark.timeout(120)
 def test_failed_solves_use_the_fallback_and_are_counted(ros_env: Dict[str, str], tmp_path: Path) -> None:
-    """SLSQP limited to one iteration fails every period: each one uses the fallback, the
+    """A target 2 m away in 0.5 s is beyond the arm: those periods use the fallback, the
     controller counts and reports them, and the bag agrees with the batch."""
-    overrides = ['methods.sqp.max_iter=1']
+    overrides = ['trajectory={type: line, displacement: [2.0, 0.0, 0.0], duration: 0.5}']
     bag = tmp_path / 'bag'
     res = _launch(['scleronomic', '--method', 'sqp', '--duration', '1', '--bag', str(bag),
                    *sum((['--set', o] for o in overrides), [])], ros_env)
     assert res.returncode == 0, f'{res.stdout}\n{res.stderr}'
     m = metrics_from_bag(bag)
     batch = run_experiment(load_experiment('scleronomic', overrides), 'sqp', duration=1.0).metrics
-    assert batch['fallbacks'] >= 15
+    assert batch['fallbacks'] >= 5
     assert m['fallbacks'] == batch['fallbacks'] and m['nan_free']
     log = (tmp_path / 'bag.launch' / 'controller.stderr.log').read_text()
     assert 'used the fallback' in log and f"{batch['fallbacks']} fallbacks" in log, log

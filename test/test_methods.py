@@ -94,3 +94,13 @@ def test_batch_runs_are_deterministic():
     b = run_experiment(cfg, "kc", duration=1.0).series
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.u, b.u)
+
+
+@pytest.mark.parametrize("experiment", ["scleronomic", "rheonomic"])
+def test_sqp_solvers_reach_the_same_commands(experiment):
+    """Our OSQP-based SQP loop and SciPy's SLSQP (the thesis' solver) solve the same problem."""
+    cfg = load_experiment(experiment)
+    a = run_experiment(cfg, "sqp", duration=1.0)
+    b = run_experiment(load_experiment(experiment, ["methods.sqp.solver=slsqp"]), "sqp", duration=1.0)
+    np.testing.assert_allclose(a.series.u, b.series.u, atol=1e-5)
+    assert a.metrics["fallbacks"] == b.metrics["fallbacks"] == 0

@@ -13,7 +13,7 @@ the objective is lambda ||u||^2 / 2: the minimum-norm command.
 
 Gradients are exact; H is the central difference of the exact gradient (step 1e-5), or, with
 ``derivatives: thesis``, both come from finite differences of w with delta = 0.01 (3.25)-(3.26).
-OSQP is set up once and warm-started; the sparsity pattern stays fixed between steps.
+OSQP is set up once and warm-started (:class:`.dense_qp.DenseQP`).
 """
 
 from __future__ import annotations
@@ -21,12 +21,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 from ..schema import setting
 from ..task import TaskState
 from .base import MethodParams, Reference, StepInfo, TrackingMethod, register
+from .dense_qp import DenseQP
 
 
 @dataclass
@@ -105,32 +104,6 @@ class QuadraticProgramming(TrackingMethod):
             H[:, i] = (gp - gm) / (2 * h)
         return g, 0.5 * (H + H.T)
 
-    def _setup(self, P: np.ndarray, c: np.ndarray, M: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
-        """Build OSQP once with dense patterns (explicit zeros kept), so updates keep the structure."""
-
-        n, r = self.n, M.shape[0]
-        p: QPParams = self.params  # type: ignore[assignment]
-        # P: upper triangle in CSC order (column by column, rows 0..col).
-        self._P_rows, self._P_cols = zip(*[(i, j) for j in range(n) for i in range(j + 1)])
-        P_indptr = np.concatenate(([0], np.cumsum(np.arange(1, n + 1))))
-        Pm = sp.csc_matrix((P[self._P_rows, self._P_cols], np.array(self._P_rows), P_indptr), shape=(n, n))
-        # A = [M; I]: column j holds M[:, j] then the bound row r + j.
-        indices = np.concatenate([np.concatenate((np.arange(r), [r + j])) for j in range(n)])
-        indptr = np.arange(0, (r + 1) * n + 1, r + 1)
-        self._M_rows = r
-        Am = sp.csc_matrix((self._A_values(M), indices, indptr), shape=(r + n, n))
-        self._solver = osqp.OSQP()
-        self._solver.setup(
-            Pm, c, Am, lo, hi, verbose=False, warm_starting=True, polishing=True,
-            eps_abs=p.eps, eps_rel=p.eps, max_iter=p.max_iter, polish_refine_iter=5,
-        )
-
-    def _A_values(self, M: np.ndarray) -> np.ndarray:
-        r, n = M.shape
-        out = np.ones((n, r + 1))
-        out[:, :r] = M.T
-        return out.ravel()
-
     def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
         p: QPParams = self.params  # type: ignore[assignment]
         n = self.n
@@ -140,14 +113,7 @@ class QuadraticProgramming(TrackingMethod):
         M = np.vstack((Je, ts.A))
         b = np.concatenate((ref.p_d_dot + p.k_1 * (ref.p_d - ts.p_e), ref.v_d))
         lo_u, hi_u = self.velocity_bounds(q)
-        lo = np.concatenate((b, lo_u))
-        hi = np.concatenate((b, hi_u))
-        if self._solver is None or self._M_rows != M.shape[0]:
-            self._setup(P, -g, M, lo, hi)
-        else:
-            self._solver.update(q=-g, l=lo, u=hi, Px=P[self._P_rows, self._P_cols], Ax=self._A_values(M))
-        res = self._solver.solve(raise_error=False)
-        status = res.info.status
-        ok = res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
-        u = np.asarray(res.x, dtype=float) if ok else None
-        return u, StepInfo(status=str(status), iterations=int(res.info.iter), fallback=not ok)
+        if self._solver is None:
+            self._solver = DenseQP(p.eps, p.max_iter)
+        u, status, iterations = self._solver.solve(P, -g, M, b, b, lo_u, hi_u)
+        return u, StepInfo(status=status, iterations=iterations, fallback=u is None)

@@ -10,8 +10,16 @@ s.t.   p_d(t + T) - FK(theta') = 0                                 (3.84a), (3.8
 
 The thesis evaluates (3.84b) at the end of the period, theta'' = theta'. A constant u then keeps
 A u = v_d only at the period's end, and the point drifts in between by about T^2/2 dA/dt u per
-period. With ``constraint_at: midpoint`` (default) theta'' = theta + u T / 2, which makes the
-period's mean constraint velocity right to second order; ``end`` is the thesis' choice.
+period. With ``constraint_at: midpoint`` (default) the constraint uses the period's mean of A by the
+trapezoid rule, (A(theta) + A(theta + u T)) / 2, which makes the mean constraint velocity over the
+period right to second order; ``end`` is the thesis' choice.
+
+``solver: osqp`` replaces SLSQP by our own SQP loop: at the current iterate u_k the constraints
+are linearised with their exact Jacobians and the objective modelled by its exact gradient and the
+damping lambda I as Hessian, and OSQP (warm-started, fixed pattern) solves for the step. Started
+from the previous command, the equalities converge quadratically, usually in one or two
+iterations; the manipulability objective makes one damped gradient step per period (a real-time
+iteration), so over a run it follows the same flow as SLSQP.
 
 If the trust region leaves no feasible command (after a fallback, or a sharp turn), the step is
 solved again without it before falling back.
@@ -50,7 +58,11 @@ class SQPParams(MethodParams):
     constraint_at: str = setting("midpoint", doc="where A(theta + s u T) is evaluated in (3.84b): "
                                  "the period's midpoint (s = 1/2) or its end (s = 1, thesis)",
                                  choices=("midpoint", "end"))
-    solver: str = setting("slsqp", doc="SciPy's SLSQP (the thesis' solver)", choices=("slsqp",))
+    solver: str = setting("osqp", doc="our SQP loop over OSQP with the exact derivatives, or SciPy's "
+                          "SLSQP (the thesis' solver); both reach the same optimum (module notes)",
+                          choices=("slsqp", "osqp"))
+    step_tol: float = setting(1e-6, doc="osqp solver: stop when the largest joint displacement change "
+                              "|du| T of an iteration is below this", unit="rad", lo=1e-14, hi=1e-2)
     max_iter: int = setting(10, doc="SLSQP iteration limit per step; a feasible last iterate is still "
                             "used, which bounds the worst-case solve time", lo=1)
     ftol: float = setting(1e-10, doc="SLSQP stopping tolerance on the objective", lo=1e-16, hi=1e-2)
@@ -91,8 +103,9 @@ class SequentialQuadraticProgramming(TrackingMethod):
         attempts = [(tlo, thi)] if np.all(tlo <= thi) else []
         attempts.append((lo, hi))
         iterations = 0
+        solve = self._solve_osqp if p.solver == "osqp" else self._solve_within
         for k, (blo, bhi) in enumerate(attempts):
-            u, ok, status, nit = self._solve_within(q, ref, blo, bhi)
+            u, ok, status, nit = solve(q, ts, ref, blo, bhi)
             iterations += nit
             if ok:
                 if k == len(attempts) - 1 and len(attempts) > 1:
@@ -100,14 +113,16 @@ class SequentialQuadraticProgramming(TrackingMethod):
                 return u, StepInfo(status=status, iterations=iterations)
         return u, StepInfo(status=status, iterations=iterations, fallback=True)
 
-    def _solve_within(self, q: np.ndarray, ref: Reference, blo: np.ndarray,
+    def _solve_within(self, q: np.ndarray, ts: TaskState, ref: Reference, blo: np.ndarray,
                       bhi: np.ndarray) -> tuple[np.ndarray, bool, str, int]:
         p: SQPParams = self.params  # type: ignore[assignment]
         T = self.T
         a = p.alpha
         pred = _Prediction(self, q)
-        mid = _Prediction(self, q, scale=0.5) if p.constraint_at == "midpoint" else pred
+        # midpoint: the period's mean of A(theta(t)) u by the trapezoid rule, (A(theta) + A(theta'))/2,
+        # second-order like A(theta + u T / 2) but with no second kinematics pass per u.
         s_c = 0.5 if p.constraint_at == "midpoint" else 1.0
+        A_now = s_c * ts.A if s_c < 1.0 else 0.0
         min_norm = p.objective == "min_norm"
         constrained = self.task.m > 0
 
@@ -128,16 +143,16 @@ class SequentialQuadraticProgramming(TrackingMethod):
         def ceq(u):
             r = ref.p_d_next - pred.at(u, gradients=not min_norm).p_e
             if constrained:
-                c = mid.at(u)
-                r = np.concatenate((r, c.A @ u - (ref.v_d if s_c < 1.0 else ref.v_d_next)))
+                A = A_now + s_c * pred.at(u).A
+                r = np.concatenate((r, A @ u - (ref.v_d if s_c < 1.0 else ref.v_d_next)))
             return r
 
         def dceq(u):
             rows = [-T * pred.at(u, gradients=not min_norm).J_e[:3]]
             if constrained:
-                c = mid.at(u)
-                # d/du [A(theta + s u T) u] = A + s T [dA/dtheta_i u]_i
-                rows.append(c.A + s_c * T * np.einsum("imn,n->mi", c.dA, u))
+                c = pred.at(u)
+                # d/du [(A_now + s A(theta + u T)) u] = A_now + s A' + s T [dA'/dtheta_i u]_i
+                rows.append(A_now + s_c * c.A + s_c * T * (c.dA @ u).T)
             return np.vstack(rows)
 
         u0 = np.clip(self.u_prev, blo, bhi)
@@ -150,3 +165,53 @@ class SequentialQuadraticProgramming(TrackingMethod):
         ok = residual <= p.feasibility_tol and np.all(u >= blo - 1e-12) and np.all(u <= bhi + 1e-12)
         status = "ok" if res.success and ok else f"{res.message} (residual {residual:.2e})"
         return u, bool(ok), status, int(res.nit)
+
+    def _residuals(self, s: TaskState, A_now, s_c: float, u: np.ndarray, ref: Reference) -> np.ndarray:
+        r = ref.p_d_next - s.p_e
+        if self.task.m:
+            A = A_now + s_c * s.A
+            r = np.concatenate((r, A @ u - (ref.v_d if s_c < 1.0 else ref.v_d_next)))
+        return r
+
+    def _solve_osqp(self, q: np.ndarray, ts: TaskState, ref: Reference, blo: np.ndarray,
+                    bhi: np.ndarray) -> tuple[np.ndarray, bool, str, int]:
+        from .dense_qp import DenseQP
+
+        p: SQPParams = self.params  # type: ignore[assignment]
+        T, a, n = self.T, p.alpha, self.n
+        s_c = 0.5 if p.constraint_at == "midpoint" else 1.0
+        A_now = s_c * ts.A if s_c < 1.0 else 0.0
+        min_norm = p.objective == "min_norm"
+        lam = 1.0 if min_norm else max(p.damping, 1e-6)
+        P = lam * np.eye(n)
+        qp = getattr(self, "_dense_qp", None)
+        if qp is None:
+            qp = self._dense_qp = DenseQP(eps=1e-10, max_iter=4000)
+        u = np.clip(self.u_prev, blo, bhi)
+        status, it, converged = "ok", 0, False
+        for it in range(1, p.max_iter + 1):
+            s = self.task.evaluate(q + u * T, gradients=not min_norm or self.task.m > 0)
+            if min_norm:
+                g = u.copy()
+            else:
+                g = -((1 - a) * s.grad_w_b + a * s.grad_w_r) + lam * u
+            c = self._residuals(s, A_now, s_c, u, ref)
+            rows = [-T * s.J_e[:3]]
+            if self.task.m:
+                rows.append(A_now + s_c * s.A + s_c * T * (s.dA @ u).T)
+            Jc = np.vstack(rows)
+            du, status, _ = qp.solve(P, g, Jc, -c, -c, blo - u, bhi - u)
+            if du is None:
+                return u, False, status, it
+            u = np.clip(u + du, blo, bhi)
+            if np.max(np.abs(du)) * T < p.step_tol:
+                converged = True
+                break
+        # The last step's own linearisation error is second order in |du| T; check it when the
+        # loop ended on the iteration limit rather than on a negligible step.
+        if converged:
+            return u, True, "ok", it
+        residual = float(np.max(np.abs(self._residuals(self.task.evaluate(q + u * T, gradients=False),
+                                                         A_now, s_c, u, ref))))
+        ok = residual <= p.feasibility_tol
+        return u, ok, "ok (iteration limit)" if ok else f"infeasible (residual {residual:.2e})", it

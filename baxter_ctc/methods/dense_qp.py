@@ -1,0 +1,60 @@
+"""A small dense QP on OSQP, set up once and updated in place: what QP and SQP's ``osqp`` solver share.
+
+min 1/2 x^T P x + c^T x  s.t.  l_eq <= M x <= u_eq,  lo <= x <= hi
+
+OSQP wants sparse matrices; here every matrix is dense (7 joints), so the patterns are built
+dense with explicit zeros once, and each solve only swaps numbers in, keeping OSQP's
+factorisation structure and its warm start.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+
+class DenseQP:
+    def __init__(self, eps: float = 1e-8, max_iter: int = 4000):
+        self.eps = eps
+        self.max_iter = max_iter
+        self._solver: osqp.OSQP | None = None
+        self._shape: tuple[int, int] | None = None
+
+    def _setup(self, P, c, M, lo, hi) -> None:
+        r, n = M.shape
+        # P: upper triangle in CSC order (column by column, rows 0..col).
+        self._P_rows, self._P_cols = (np.array(x) for x in zip(*[(i, j) for j in range(n) for i in range(j + 1)]))
+        P_indptr = np.concatenate(([0], np.cumsum(np.arange(1, n + 1))))
+        Pm = sp.csc_matrix((P[self._P_rows, self._P_cols], self._P_rows, P_indptr), shape=(n, n))
+        # A = [M; I]: column j holds M[:, j] then the bound row r + j.
+        indices = np.concatenate([np.concatenate((np.arange(r), [r + j])) for j in range(n)])
+        indptr = np.arange(0, (r + 1) * n + 1, r + 1)
+        Am = sp.csc_matrix((self._A_values(M), indices, indptr), shape=(r + n, n))
+        self._solver = osqp.OSQP()
+        self._solver.setup(Pm, c, Am, lo, hi, verbose=False, warm_starting=True, polishing=True,
+                           eps_abs=self.eps, eps_rel=self.eps, max_iter=self.max_iter,
+                           polish_refine_iter=5)
+        self._shape = (r, n)
+
+    @staticmethod
+    def _A_values(M: np.ndarray) -> np.ndarray:
+        r, n = M.shape
+        out = np.ones((n, r + 1))
+        out[:, :r] = M.T
+        return out.ravel()
+
+    def solve(self, P: np.ndarray, c: np.ndarray, M: np.ndarray, l_eq: np.ndarray, u_eq: np.ndarray,
+              lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray | None, str, int]:
+        """(x or None if OSQP did not solve it, status, iterations)."""
+        l = np.concatenate((l_eq, lo))
+        u = np.concatenate((u_eq, hi))
+        if self._solver is None or self._shape != M.shape:
+            self._setup(P, c, M, l, u)
+        else:
+            self._solver.update(q=c, l=l, u=u, Px=P[self._P_rows, self._P_cols], Ax=self._A_values(M))
+        res = self._solver.solve(raise_error=False)
+        ok = res.info.status_val in _OK
+        return (np.asarray(res.x, dtype=float) if ok else None), str(res.info.status), int(res.info.iter)
