@@ -23,6 +23,7 @@ import numpy as np
 
 from . import metrics as M
 from .config import ExperimentConfig
+from .constraints import drift_increment
 from .task import TrackingTask
 from .trajectories import make_trajectory
 
@@ -54,6 +55,7 @@ def derived_series(task: TrackingTask, cfg: ExperimentConfig, s: RunSeries) -> d
     traj = make_trajectory(cfg.trajectory, p0)
     p_d = traj.position(s.t)
     vd = np.array([task.constraints.v_d(t) for t in s.t]).reshape(N, m)
+    A_prev = None
     for k in range(N):
         ts = task.evaluate(s.q[k], gradients=False)
         p_e[k] = ts.p_e
@@ -61,10 +63,9 @@ def derived_series(task: TrackingTask, cfg: ExperimentConfig, s: RunSeries) -> d
         w_r[k] = ts.w_r
         vc[k] = ts.A @ s.qd[k]
         if k and m:
-            mid = kin.state(0.5 * (s.q[k] + s.q[k - 1]))
-            dt = s.t[k] - s.t[k - 1]
-            drift[k] = (drift[k - 1] + task.constraints.jacobian(mid) @ (s.q[k] - s.q[k - 1])
-                        - 0.5 * dt * (vd[k] + vd[k - 1]))
+            drift[k] = drift[k - 1] + drift_increment(A_prev, ts.A, s.q[k] - s.q[k - 1], vd[k - 1], vd[k],
+                                                      s.t[k] - s.t[k - 1])
+        A_prev = ts.A
     return {"p_d": p_d, "p_e": p_e, "e": p_d - p_e, "vc": vc, "vd": vd, "drift": drift,
             "w_b": w_b, "w_r": w_r}
 

@@ -148,6 +148,17 @@ class ConstraintSet:
         return bool(np.any(self.gains > 0))
 
 
+def drift_increment(A_prev: np.ndarray, A_now: np.ndarray, dq: np.ndarray, vd_prev: np.ndarray,
+                    vd_now: np.ndarray, dt: float) -> np.ndarray:
+    """Growth of the drift, the integral of (A theta_dot - v_d) dt, between two samples.
+
+    Trapezoid rule on both terms: (A_prev + A_now)/2 (theta_now - theta_prev) - dt (v_prev + v_now)/2,
+    second-order accurate and built from the samples' own A, so no extra kinematics is needed.
+    The controller (for feedback) and the metrics (for reports) use this same estimate.
+    """
+    return 0.5 * (A_prev + A_now) @ dq - 0.5 * dt * (vd_prev + vd_now)
+
+
 def null_space_basis(A: np.ndarray, n: int | None = None, tol: float = 1e-10) -> np.ndarray:
     """N_A: orthonormal columns spanning ker A (n x (n - rank A)), from the SVD."""
     if A.shape[0] == 0:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .config import ExperimentConfig
-from .constraints import ConstraintSet, HolonomicConstraint
+from .constraints import ConstraintSet, HolonomicConstraint, drift_increment
 from .kinematics import Kinematics
 from .methods import Reference, StepInfo, TrackingMethod, make_method
 from .task import TaskState, TrackingTask
@@ -75,6 +75,7 @@ class Controller:
         self.trajectory: Trajectory | None = None
         self.p0: np.ndarray | None = None
         self._q_last: np.ndarray | None = None
+        self._A_last: np.ndarray | None = None
         self._t_last = 0.0
         self.drift = np.zeros(self.task.m)
 
@@ -86,6 +87,7 @@ class Controller:
         self.trajectory = make_trajectory(self.cfg.trajectory, self.p0)
         self.method.reset(q0)
         self._q_last = q0.copy()
+        self._A_last: np.ndarray | None = None
         self._t_last = 0.0
         self.drift = np.zeros(self.task.m)
 
@@ -103,17 +105,12 @@ class Controller:
     def v_d(self, t: float) -> np.ndarray:
         return self.task.constraints.v_d(t)
 
-    def _integrate_drift(self, q: np.ndarray, t: float) -> None:
-        """drift += A(theta_mid) (theta - theta_last) - integral of v_d over the interval."""
-        if self.task.m == 0 or self._q_last is None:
-            return
-        dt = t - self._t_last
-        if dt <= 0.0:
-            return
-        mid = 0.5 * (q + self._q_last)
-        A_mid = self.task.constraints.jacobian(self.task.kinematics.state(mid))
-        vd_int = 0.5 * dt * (self.v_d(self._t_last) + self.v_d(t))
-        self.drift = self.drift + A_mid @ (q - self._q_last) - vd_int
+    def _integrate_drift(self, q: np.ndarray, A: np.ndarray, t: float) -> None:
+        """drift += trapezoid estimate of the integral of (A theta_dot - v_d) since the last step."""
+        if self.task.m and self._q_last is not None and self._A_last is not None and t > self._t_last:
+            self.drift = self.drift + drift_increment(self._A_last, A, q - self._q_last,
+                                                      self.v_d(self._t_last), self.v_d(t), t - self._t_last)
+        self._q_last, self._A_last, self._t_last = q.copy(), A, t
 
     def reference(self, t: float, vd_correction: np.ndarray) -> Reference:
         assert self.trajectory is not None
@@ -132,9 +129,8 @@ class Controller:
         if not self.started:
             self.start(q)
         q = np.asarray(q, dtype=float)
-        self._integrate_drift(q, t)
-        self._q_last, self._t_last = q.copy(), t
         ts = self.task.evaluate(q, gradients=self._needs_gradients())
+        self._integrate_drift(q, ts.A, t)
         if ts.grad_w_b is None:
             ts.grad_w_b = np.zeros(self.task.n)
             ts.grad_w_r = np.zeros(self.task.n)
