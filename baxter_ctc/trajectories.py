@@ -272,8 +272,26 @@ def make_trajectory(spec: Mapping[str, Any], p0: ArrayLike,
 # Trajectory types
 
 
+class _AmplitudePeriod(Trajectory):
+    """The thesis' sinusoidal paths: three amplitudes (m) and a period P (s)."""
+
+    default_amplitude: ClassVar[tuple[float, float, float]] = (0.0, 0.0, 0.0)
+
+    def __init__(self, p0: ArrayLike, amplitude: ArrayLike | None = None, period: float = 20.0):
+        super().__init__(p0)
+        amp = self.default_amplitude if amplitude is None else amplitude
+        self.amplitude = np.asarray(amp, dtype=float).reshape(3)
+        self.period = float(period)
+        self.params = {"amplitude": self.amplitude.tolist(), "period": self.period}
+
+    @classmethod
+    def from_params(cls, p0: FloatArray, params: Params) -> "Trajectory":
+        return cls(p0, params.vector("amplitude", cls.default_amplitude),
+                   params.positive("period", 20.0, "seconds"))
+
+
 @register("thesis_4_9")
-class Thesis49(Trajectory):
+class Thesis49(_AmplitudePeriod):
     """The thesis' (4.9), used by the preliminary and scleronomic experiments (40 s).
 
     p_d - p0 = (a_x sin(pi t/P), a_y sin(2 pi t/P), a_z sin(2 pi t/P)), with the thesis' values
@@ -281,17 +299,7 @@ class Thesis49(Trajectory):
     at t = 0 is not zero, so a robot at rest starts with a small velocity error.
     """
 
-    def __init__(self, p0: ArrayLike, amplitude: ArrayLike = (0.015, 0.045, 0.030),
-                 period: float = 20.0):
-        super().__init__(p0)
-        self.amplitude = np.asarray(amplitude, dtype=float).reshape(3)
-        self.period = float(period)
-        self.params = {"amplitude": self.amplitude.tolist(), "period": self.period}
-
-    @classmethod
-    def from_params(cls, p0: FloatArray, params: Params) -> "Thesis49":
-        return cls(p0, params.vector("amplitude", (0.015, 0.045, 0.030)),
-                   params.positive("period", 20.0, "seconds"))
+    default_amplitude = (0.015, 0.045, 0.030)
 
     def _phases(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
         w = math.pi / self.period
@@ -311,7 +319,7 @@ class Thesis49(Trajectory):
 
 
 @register("thesis_4_15")
-class Thesis415(Trajectory):
+class Thesis415(_AmplitudePeriod):
     """The thesis' (4.15), used by the rheonomic experiment (12 s).
 
     p_d - p0 = (a_x sin(pi t/P), a_y (cos(2 pi t/P) - 1), a_z sin(2 pi t/P)), with the thesis'
@@ -319,17 +327,7 @@ class Thesis415(Trajectory):
     at t = 0; x and z are not.
     """
 
-    def __init__(self, p0: ArrayLike, amplitude: ArrayLike = (0.015, 0.066, 0.030),
-                 period: float = 20.0):
-        super().__init__(p0)
-        self.amplitude = np.asarray(amplitude, dtype=float).reshape(3)
-        self.period = float(period)
-        self.params = {"amplitude": self.amplitude.tolist(), "period": self.period}
-
-    @classmethod
-    def from_params(cls, p0: FloatArray, params: Params) -> "Thesis415":
-        return cls(p0, params.vector("amplitude", (0.015, 0.066, 0.030)),
-                   params.positive("period", 20.0, "seconds"))
+    default_amplitude = (0.015, 0.066, 0.030)
 
     def _offset(self, t: FloatArray) -> FloatArray:
         w = math.pi / self.period
