@@ -81,6 +81,14 @@ class TrackingTask:
         w_r, g_r = constrained_manipulability_and_gradient(Je, He, A, dA)
         return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA)
 
+    def w_b_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """w_b and its exact gradient alone: F_b's Jacobian and Hessian, nothing about F_e or A."""
+        st = self.kinematics.state(q)
+        b = self.b
+        ob = st.o[b - 1]
+        J = st.point_jacobian(b, ob)
+        return manipulability_and_gradient(J[self.rows, :b], st.point_hessian(b, ob, J)[:, self.rows, :b])
+
     def constraint_points(self, q_or_state) -> list[np.ndarray]:
         st = q_or_state if isinstance(q_or_state, KinematicState) else self.kinematics.state(q_or_state)
         return self.constraints.points(st)

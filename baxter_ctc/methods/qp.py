@@ -96,12 +96,20 @@ class QuadraticProgramming(TrackingMethod):
         g = self._objective_gradient(ts)
         if p.derivatives == "gradient_only":
             return g, np.zeros((n, n))
+        # Central differences of the exact gradients. w_b depends on theta_1..b only, so its part
+        # needs the first b columns and only F_b's kinematics; w_r needs every column.
         h = 1e-5
-        H = np.empty((n, n))
-        for i in range(n):
-            gp = self._objective_gradient(self.task.evaluate(q + h * E[i]))
-            gm = self._objective_gradient(self.task.evaluate(q - h * E[i]))
-            H[:, i] = (gp - gm) / (2 * h)
+        H = np.zeros((n, n))
+        if p.alpha_b:
+            for i in range(self.task.b):
+                gp = self.task.w_b_and_gradient(q + h * E[i])[1]
+                gm = self.task.w_b_and_gradient(q - h * E[i])[1]
+                H[:, i] += p.alpha_b * (gp - gm) / (2 * h)
+        if p.alpha_r:
+            for i in range(n):
+                gp = self.task.evaluate(q + h * E[i]).grad_w_r
+                gm = self.task.evaluate(q - h * E[i]).grad_w_r
+                H[:, i] += p.alpha_r * (gp - gm) / (2 * h)
         return g, 0.5 * (H + H.T)
 
     def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
