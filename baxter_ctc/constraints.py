@@ -117,6 +117,9 @@ class ConstraintSet:
         self.items = list(constraints)
         self.m = sum(c.m for c in self.items)
         self.gains = np.concatenate([np.full(c.m, c.feedback_gain) for c in self.items]) if self.items else np.zeros(0)
+        # A scleronomic set (every v_d constant) is evaluated once, not at every call.
+        self._constant_v_d = (self._stack_v_d(0.0) if all(getattr(c.v_d, "is_constant", False)
+                                                          for c in self.items) else None)
 
     def __len__(self) -> int:
         return len(self.items)
@@ -124,10 +127,15 @@ class ConstraintSet:
     def __bool__(self) -> bool:
         return bool(self.items)
 
-    def v_d(self, t: float) -> np.ndarray:
+    def _stack_v_d(self, t: float) -> np.ndarray:
         if not self.items:
             return np.zeros(0)
         return np.concatenate([np.broadcast_to(c.v_d.value(t), (c.m,)) for c in self.items])
+
+    def v_d(self, t: float) -> np.ndarray:
+        if self._constant_v_d is not None:
+            return self._constant_v_d.copy()
+        return self._stack_v_d(t)
 
     def jacobian(self, st: KinematicState) -> np.ndarray:
         if not self.items:

@@ -51,9 +51,12 @@ def projector(A: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     if A.shape[0] == 0:
         return np.eye(n), np.zeros((n, 0))
     G = A @ A.T
-    if np.linalg.cond(G) < 1e12:
+    try:
+        L = np.linalg.cholesky(G)          # fails when A loses row rank
+        if np.min(np.diag(L)) ** 2 < 1e-12 * np.max(np.diag(G)):
+            raise np.linalg.LinAlgError("ill-conditioned")
         Ap = np.linalg.solve(G, A).T
-    else:
+    except np.linalg.LinAlgError:
         Ap = np.linalg.pinv(A)
     return np.eye(n) - Ap @ A, Ap
 
