@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import MISSING, dataclass
@@ -50,7 +51,13 @@ def _fail(key: str, expected: str, value: Any) -> ConfigError:
     return ConfigError(f"{key}: expected {expected}, got {_show(value)}")
 
 
+_YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
+
+
 def _number(key: str, value: Any, kind: type, meta: Mapping[str, Any]) -> float | int:
+    # YAML 1.1 reads 1e-6 (no dot) as a string; users mean the number.
+    if isinstance(value, str) and _YAML11_FLOAT.match(value.strip()):
+        value = float(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise _fail(key, "an integer" if kind is int else "a number", value)
     if kind is int and not float(value).is_integer():

@@ -92,3 +92,11 @@ def test_schema_reference_lists_every_method():
     md = schema_markdown()
     for key in ("methods.kc.K_p", "methods.qp.k_1", "methods.sqp.epsilon", "sim.kv", "constraints"):
         assert f"`{key}" in md
+
+
+def test_exponent_without_a_dot_is_a_number():
+    """YAML 1.1 reads 1e-6 as a string; the schema takes it as the number the user meant."""
+    cfg = load_experiment("scleronomic", ["methods.sqp.step_tol=1e-6", "methods.qp.eps=2E-9"])
+    assert cfg.methods["sqp"].step_tol == 1e-6 and cfg.methods["qp"].eps == 2e-9
+    with pytest.raises(ConfigError, match="methods.qp.eps"):
+        load_experiment("scleronomic", ["methods.qp.eps=1e-6x"])
