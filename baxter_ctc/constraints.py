@@ -93,20 +93,18 @@ class HolonomicConstraint:
         J = st.point_jacobian(self.link, p)
         H = st.point_hessian(self.link, p, J)
         Rt = self._frame_rotation(st).T
-        Dl, Da = self.D[:, :3], self.D[:, 3:]
-        A = Dl @ (Rt @ J[:3]) + Da @ (Rt @ J[3:])
-        # d(R^T X)/dtheta_i = R^T (dX - z_i x X) for i <= b when the rows turn with F_c.
-        dXl = H[:, :3, :]
-        dXa = H[:, 3:, :]
+        DRl = self.D[:, :3] @ Rt          # rows of D in F0 axes: d_r
+        DRa = self.D[:, 3:] @ Rt
+        A = DRl @ J[:3] + DRa @ J[3:]
+        dA = DRl @ H[:, :3, :] + DRa @ H[:, 3:, :]        # (m,3) @ (n,3,n) -> (n,m,n)
         if self.frame == "body":
+            # The rows turn with F_c: d(d_r)/dtheta_i = z_i x d_r for i <= b, which adds
+            # (z_i x d_r) . x = z_i . (d_r x x) to dA_i for every column x of J.
             k = self.link
-            zl = cross(st.z[:k, None, :], J[None, :3, :].transpose(0, 2, 1)).transpose(0, 2, 1)  # (k, 3, n)
-            za = cross(st.z[:k, None, :], J[None, 3:, :].transpose(0, 2, 1)).transpose(0, 2, 1)
-            dXl = dXl.copy()
-            dXa = dXa.copy()
-            dXl[:k] -= zl
-            dXa[:k] -= za
-        dA = (Dl @ Rt) @ dXl + (Da @ Rt) @ dXa        # (m,3) @ (n,3,n) -> (n,m,n)
+            m, n = A.shape
+            W = cross(DRl[:, None, :], J[None, :3, :].transpose(0, 2, 1)[0][None]) \
+                + cross(DRa[:, None, :], J[None, 3:, :].transpose(0, 2, 1)[0][None])   # (m, n, 3)
+            dA[:k] += (st.z[:k] @ W.reshape(m * n, 3).T).reshape(k, m, n)
         return A, dA
 
 
