@@ -824,7 +824,13 @@ def format_table(result: dict[str, Any]) -> str:
                                  f"{c[8]:>8s} {c[9]:>6s}")
     ros = result.get("ros")
     if ros is not None:
-        lines += ["", f"4. ROS controller rates: {'see JSON' if ros.get('available') else ros.get('reason')}"]
+        if ros.get("available"):
+            from .launch import format_realtime
+
+            lines += ["", "4. ROS controller in realtime through the three nodes (see the JSON for definitions)"]
+            lines += format_realtime(ros)
+        else:
+            lines += ["", f"4. ROS controller rates: {ros.get('reason')}"]
     targets = result.get("targets")
     if targets:
         lines += ["", "targets"]

@@ -28,7 +28,7 @@ def result() -> dict:
     pytest.importorskip("pink")
     s = BenchSettings(quick=True, methods=("kc",), kinematics_samples=30, fast_duration=0.06,
                       thesis_duration=0.2, batch_duration=0.2, batch_fast=False, peer=True,
-                      peer_duration=0.06, peer_solvers=("daqp",), ros=True)
+                      peer_duration=0.06, peer_solvers=("daqp",), ros=False)
     return run_bench(s)
 
 

@@ -171,3 +171,30 @@ def test_failed_solves_use_the_fallback_and_are_counted(ros_env: Dict[str, str],
     assert 'used the fallback' in log and f"{batch['fallbacks']} fallbacks" in log, log
     status = read_bag(bag).messages['/controller/status'][-1][1].status[0]
     assert {kv.key: kv.value for kv in status.values}['fallbacks'] == str(batch['fallbacks'])
+
+
+@pytest.mark.timeout(60)
+def test_bench_realtime_reports_finite_figures(ros_env: Dict[str, str], capfd: pytest.CaptureFixture) -> None:
+    """One short realtime run through the bench hook: every figure is there and finite (no speed
+    thresholds: this machine may be shared), and the hook prints nothing itself."""
+    import math
+
+    from baxter_ctc.launch import bench_realtime, format_realtime
+
+    out = bench_realtime(True, methods=('kc',), rates=(100.0,), duration=1.0, env=ros_env)
+    (run,) = out['runs']
+    assert 'error' not in run, run['error']
+    assert run['method'] == 'kc' and run['rate_hz'] == 100.0 and out['duration'] == 1.0
+    for key in ('achieved_hz', 'jitter_p99_ms', 'missed_share', 'latency_median_ms', 'latency_p99_ms',
+                'rms_error_mm'):
+        assert isinstance(run[key], float) and math.isfinite(run[key]), (key, run[key])
+        assert key in out['definitions']
+    assert run['achieved_hz'] > 0 and 0.0 <= run['missed_share'] <= 1.0
+    assert run['latency_median_ms'] <= run['latency_p99_ms']
+    assert run['log_time_clock'] == 'system_time' and run['trigger'] == 'timer'
+    assert len(run['load_average']) == 3
+    assert capfd.readouterr().out == ''
+    assert any(line.lstrip().startswith('kc') for line in format_realtime(out))
+    # a run that cannot be made is a row with its error, not an exception
+    (bad,) = bench_realtime(True, methods=('kc',), rates=(0.5,), env=ros_env)['runs']
+    assert 'outside [0.0001, 1] s' in bad['error'], bad

@@ -101,14 +101,37 @@ class TrackingMethod(ABC):
     def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
         """The method proper: a command for [t, t + T) and how the solve went."""
 
+    #: Gain (1/s) of the fallback's position feedback: bounded, so that a fallback at a short
+    #: period does not ask to close a large error in one step.
+    FALLBACK_GAIN = 5.0
+
     def fallback(self, q: np.ndarray, ts: TaskState, ref: Reference) -> np.ndarray:
-        """Bounded command used when :meth:`solve` fails: damped least squares on tracking and
-        constraints together, which always exists and is finite."""
-        J = np.vstack((ts.J_e[:3], ts.A))
-        r = np.concatenate((ref.p_d_dot + (ref.p_d - ts.p_e) / max(self.T, 1e-3) * 0.5, ref.v_d))
-        lam = 1e-3
-        u = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(J.shape[0]), r)
-        return u if np.all(np.isfinite(u)) else np.zeros(self.n)
+        """Bounded command used when :meth:`solve` fails or is infeasible.
+
+        Tracking becomes a least-squares goal while the constraints and the bounds stay hard:
+        min ||J_e u - (p_d_dot + k e_p)||^2 + mu ||u||^2 s.t. A u = v_d, bounds (an "elastic"
+        step). The arm then tracks as well as its limits allow without leaving the constraint
+        surface. If even the constraints cannot be met within the bounds, damped least squares on
+        tracking and constraints together, which always exists and is finite (then bounded).
+        """
+        from .dense_qp import DenseQP
+
+        Je = ts.J_e[:3]
+        k = min(self.FALLBACK_GAIN, 0.5 / max(self.T, 1e-6))
+        target = ref.p_d_dot + k * (ref.p_d - ts.p_e)
+        lo, hi = self.velocity_bounds(q)
+        if ts.A.shape[0]:
+            qp = getattr(self, "_fallback_qp", None)
+            if qp is None:
+                qp = self._fallback_qp = DenseQP(eps=1e-9)
+            P = Je.T @ Je + 1e-6 * np.eye(self.n)
+            u, _, _ = qp.solve(P, -Je.T @ target, ts.A, ref.v_d, ref.v_d, lo, hi)
+            if u is not None and np.all(np.isfinite(u)):
+                return u
+        J = np.vstack((Je, ts.A))
+        r = np.concatenate((target, ref.v_d))
+        u = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(J.shape[0]), r)
+        return np.clip(u, lo, hi) if np.all(np.isfinite(u)) else np.zeros(self.n)
 
     def step(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
         """Solve, replace a failure by the fallback, and bound the result."""

@@ -55,6 +55,10 @@ class SQPParams(MethodParams):
                              "gradient flow", lo=0.0, live=True)
     objective: str = setting("manipulability", doc="maximise the manipulability (3.83), or minimise "
                              "||u||^2 (preliminary experiment)", choices=("manipulability", "min_norm"))
+    settle_time: float = setting(0.02, doc="tau_e: the prediction keeps the fraction max(0, 1 - T/tau_e) "
+                                 "of today's tracking error instead of zero (0, or any tau_e <= T as at the "
+                                 "thesis' T = 0.05 s: the dead-beat (3.85)); a few periods make the loop "
+                                 "tolerate delay, as over DDS at 500 Hz", unit="s", lo=0.0, live=True)
     constraint_at: str = setting("midpoint", doc="where A(theta + s u T) is evaluated in (3.84b): "
                                  "the period's midpoint (s = 1/2) or its end (s = 1, thesis)",
                                  choices=("midpoint", "end"))
@@ -119,6 +123,7 @@ class SequentialQuadraticProgramming(TrackingMethod):
         T = self.T
         a = p.alpha
         pred = _Prediction(self, q)
+        target = self._tracking_target(ts, ref)
         # midpoint: the period's mean of A(theta(t)) u by the trapezoid rule, (A(theta) + A(theta'))/2,
         # second-order like A(theta + u T / 2) but with no second kinematics pass per u.
         s_c = 0.5 if p.constraint_at == "midpoint" else 1.0
@@ -141,7 +146,7 @@ class SequentialQuadraticProgramming(TrackingMethod):
             return -((1 - a) * s.grad_w_b + a * s.grad_w_r) + lam * u
 
         def ceq(u):
-            r = ref.p_d_next - pred.at(u, gradients=not min_norm).p_e
+            r = target - pred.at(u, gradients=not min_norm).p_e
             if constrained:
                 A = A_now + s_c * pred.at(u).A
                 r = np.concatenate((r, A @ u - (ref.v_d if s_c < 1.0 else ref.v_d_next)))
@@ -166,8 +171,16 @@ class SequentialQuadraticProgramming(TrackingMethod):
         status = "ok" if res.success and ok else f"{res.message} (residual {residual:.2e})"
         return u, bool(ok), status, int(res.nit)
 
+    def _tracking_target(self, ts: TaskState, ref: Reference) -> np.ndarray:
+        """Where FK(theta + u T) must be: p_d(t + T), less the part of today's error kept (3.85)."""
+        tau = self.params.settle_time
+        if tau <= 0.0:
+            return ref.p_d_next
+        keep = max(0.0, 1.0 - self.T / tau)
+        return ref.p_d_next - keep * (ref.p_d - ts.p_e)
+
     def _residuals(self, s: TaskState, A_now, s_c: float, u: np.ndarray, ref: Reference) -> np.ndarray:
-        r = ref.p_d_next - s.p_e
+        r = self._target - s.p_e
         if self.task.m:
             A = A_now + s_c * s.A
             r = np.concatenate((r, A @ u - (ref.v_d if s_c < 1.0 else ref.v_d_next)))
@@ -187,6 +200,7 @@ class SequentialQuadraticProgramming(TrackingMethod):
         qp = getattr(self, "_dense_qp", None)
         if qp is None:
             qp = self._dense_qp = DenseQP(eps=1e-10, max_iter=4000)
+        self._target = self._tracking_target(ts, ref)
         u = np.clip(self.u_prev, blo, bhi)
         status, it, converged = "ok", 0, False
         for it in range(1, p.max_iter + 1):
