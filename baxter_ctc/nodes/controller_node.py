@@ -88,7 +88,10 @@ from .common import (COMMAND_FORMATS, LATCHED_QOS, RELIABLE_QOS, CommandCodec, P
 NODE_NAME = 'controller'
 TRIGGERS = ('timer', 'joint_state')
 HOLD_COMMANDS = 3            # timer trigger: zero commands sent after the end of the trajectory
-LOCKSTEP_RESEND_S = 0.5      # joint_state trigger: re-send a command the sim evidently missed
+# joint_state trigger: re-send a command the sim evidently missed. A resend that crosses the
+# original in flight advances the lockstep sim twice, so this is long (5 s): on a loaded machine
+# a 0.5 s wait was seen to happen (58 extra periods in one CI-like run), a lost command is not.
+LOCKSTEP_RESEND_S = 5.0
 STATUS_PERIOD_S = 0.5        # wall time between status messages
 EXIT_LINGER_S = 0.2          # wall time the last messages get to leave before exit
 SNAP_S = 1e-6                # lockstep stamps within this of a control instant are on it
