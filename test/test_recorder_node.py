@@ -201,6 +201,21 @@ def _wait_for_file_count(mcap_path: Path, topic: str, count: int, timeout: float
     raise AssertionError(f'only {seen}/{count} messages of {topic} reached {mcap_path}')
 
 
+def _recording(tmp_path: Path, peer_factory: Callable[[int], Peer], recorders: List[Recorder],
+               offset: int, name: str, **params: Any) -> Tuple[str, Path, Peer, Any, Recorder]:
+    """A peer publishing JointState on the test topic and a recorder of that topic, matched."""
+    domain = _domain_id(offset)
+    topic = f'/{TAG}/joint_states'
+    bag_dir = tmp_path / name
+    peer = peer_factory(domain)
+    pub = peer.publisher(JointState, topic)
+    recorder = Recorder(tmp_path, domain, {
+        'bag_dir': str(bag_dir), 'topics': [topic], 'all_controller_diagnostics': False, **params})
+    recorders.append(recorder)
+    peer.wait_matched(topic)
+    return topic, bag_dir, peer, pub, recorder
+
+
 def _assert_bag_consistent(contents: bag.BagContents) -> None:
     """metadata.yaml, the MCAP statistics and the messages really in the file agree."""
     assert contents.complete
@@ -308,18 +323,10 @@ def test_sigint_mid_stream_keeps_every_message_before_the_signal(
 def test_signal_after_a_burst_records_all_of_it(
         tmp_path: Path, peer_factory: Callable[[int], Peer], recorders: List[Recorder],
         signum: int) -> None:
-    domain = _domain_id(1 if signum == signal.SIGINT else 2)
-    topic = f'/{TAG}/joint_states'
-    bag_dir = tmp_path / 'burst'
-    peer = peer_factory(domain)
-    pub = peer.publisher(JointState, topic)
     # A flush period longer than the test: the bag's content must come from close().
-    recorder = Recorder(tmp_path, domain, {
-        'bag_dir': str(bag_dir), 'topics': [topic], 'all_controller_diagnostics': False,
-        'flush_period_s': 60.0,
-    })
-    recorders.append(recorder)
-    peer.wait_matched(topic)
+    topic, bag_dir, peer, pub, recorder = _recording(tmp_path, peer_factory, recorders,
+                                                           1 if signum == signal.SIGINT else 2, 'burst',
+                                                     flush_period_s=60.0)
     n = 300
     _publish_paced(pub, 0, n)
     time.sleep(0.3)  # the recorder has had time to take them off the wire
@@ -337,15 +344,7 @@ def test_signal_after_a_burst_records_all_of_it(
 def test_stop_service_closes_the_bag_and_exits_zero(
         tmp_path: Path, peer_factory: Callable[[int], Peer],
         recorders: List[Recorder]) -> None:
-    domain = _domain_id(3)
-    topic = f'/{TAG}/joint_states'
-    bag_dir = tmp_path / 'stopped'
-    peer = peer_factory(domain)
-    pub = peer.publisher(JointState, topic)
-    recorder = Recorder(tmp_path, domain, {
-        'bag_dir': str(bag_dir), 'topics': [topic], 'all_controller_diagnostics': False})
-    recorders.append(recorder)
-    peer.wait_matched(topic)
+    topic, bag_dir, peer, pub, recorder = _recording(tmp_path, peer_factory, recorders, 3, 'stopped')
     n = 120
     _publish_paced(pub, 0, n)
     time.sleep(0.3)
@@ -420,16 +419,8 @@ def test_use_sim_time_logs_sim_time_and_matches_best_effort_clock(
 def test_sigkill_loses_at_most_the_unflushed_tail(
         tmp_path: Path, peer_factory: Callable[[int], Peer],
         recorders: List[Recorder]) -> None:
-    domain = _domain_id(4)
-    topic = f'/{TAG}/joint_states'
-    bag_dir = tmp_path / 'killed'
-    peer = peer_factory(domain)
-    pub = peer.publisher(JointState, topic)
-    recorder = Recorder(tmp_path, domain, {
-        'bag_dir': str(bag_dir), 'topics': [topic], 'all_controller_diagnostics': False,
-        'flush_period_s': 0.1})
-    recorders.append(recorder)
-    peer.wait_matched(topic)
+    topic, bag_dir, peer, pub, recorder = _recording(tmp_path, peer_factory, recorders, 4, 'killed',
+                                                     flush_period_s=0.1)
     _publish_paced(pub, 0, 200)
     mcap_path = bag_dir / 'killed_0.mcap'
     _wait_for_file_count(mcap_path, topic, 200, timeout=10.0)
