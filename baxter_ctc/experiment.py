@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from .analysis import RunSeries, compute_metrics, write_timeseries
+from .metrics import solve_time_stats
 from .config import ConfigError, ExperimentConfig
 from .controller import Controller, periods
 from .sim import BaxterSim, SimSettings
@@ -83,14 +84,11 @@ def run_experiment(cfg: ExperimentConfig, method: str | None = None, *,
         if progress is not None:
             progress((k + 1) / (N - 1))
     assert abs(sim.time - t0 - (N - 1) * T) < 1e-6
-    # The last sample is the end of the trajectory: its command (zero) is not part of the solve stats.
     series = RunSeries(t_arr, q, qd, u, st, fb, it)
-    stats_series = RunSeries(t_arr, q, qd, u, st[:-1] if N > 1 else st, fb, it)
     metrics, derived = compute_metrics(ctrl.task, cfg, ctrl.method_name, T, series, p0=ctrl.p0)
     if N > 1:
-        from . import metrics as M
-
-        metrics["solve_time"] = {k: float(v) for k, v in M.solve_time_stats(stats_series.solve_time).items()}
+        # The last sample is the end of the trajectory: its zero command was not solved for.
+        metrics["solve_time"] = {k: float(v) for k, v in solve_time_stats(st[:-1]).items()}
     wall = time.perf_counter() - wall0
     metrics["wall_time"] = wall
     metrics["real_time_factor"] = dur / wall if wall > 0 else float("inf")

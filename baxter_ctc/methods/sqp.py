@@ -14,7 +14,7 @@ period. With ``constraint_at: midpoint`` (default) the constraint uses the perio
 trapezoid rule, (A(theta) + A(theta + u T)) / 2, which makes the mean constraint velocity over the
 period right to second order; ``end`` is the thesis' choice.
 
-``solver: osqp`` replaces SLSQP by our own SQP loop: at the current iterate u_k the constraints
+``solver: osqp`` (default; ``slsqp`` is SciPy's SLSQP, the thesis' Kraft solver) is our own SQP loop: at the current iterate u_k the constraints
 are linearised with their exact Jacobians and the objective modelled by its exact gradient and the
 damping lambda I as Hessian, and OSQP (warm-started, fixed pattern) solves for the step. Started
 from the previous command, the equalities converge quadratically, usually in one or two
@@ -23,6 +23,12 @@ iteration), so over a run it follows the same flow as SLSQP.
 
 If the trust region leaves no feasible command (after a fallback, or a sharp turn), the step is
 solved again without it before falling back.
+
+Two more departures, both off when set to 0: ``damping`` adds lambda ||u||^2 / 2 to the objective
+(without it the nearly linear objective drives u to the trust region's corners, period after
+period), and ``settle_time`` tau_e keeps a fraction max(0, 1 - T / tau_e) of the present tracking
+error in the prediction target: at the thesis' T = 0.05 s the default 0.02 s is the dead-beat
+(3.85) itself, while at 500 Hz over DDS, with a few milliseconds of delay, a dead-beat loop rings.
 
 The objective is divided by T (a rate, not a change over one step) so that its size does not
 shrink with T and SLSQP's stopping test stays meaningful; the minimiser is unchanged. w_r is
@@ -77,10 +83,10 @@ class SQPParams(MethodParams):
 class _Prediction:
     """Caches the task evaluated at theta + u T for the last u SLSQP asked about."""
 
-    def __init__(self, method: "SequentialQuadraticProgramming", q: np.ndarray, scale: float = 1.0):
+    def __init__(self, method: "SequentialQuadraticProgramming", q: np.ndarray):
         self.method = method
         self.q = q
-        self.step = scale * method.T
+        self.step = method.T
         self.key: bytes | None = None
         self.ts: TaskState | None = None
 
