@@ -80,18 +80,21 @@ class HolonomicConstraint:
     def _frame_rotation(self, st: KinematicState) -> np.ndarray:
         return st.R[self.link - 1] if self.frame == "body" else np.eye(3)
 
-    def jacobian(self, st: KinematicState) -> np.ndarray:
-        """A (m x n); zero columns past b."""
-        p = self.point(st)
-        J = st.point_jacobian(self.link, p)
+    def jacobian(self, st: KinematicState, J: np.ndarray | None = None) -> np.ndarray:
+        """A (m x n); zero columns past b. J: F_c's point Jacobian, if the caller has it."""
+        if J is None:
+            J = st.point_jacobian(self.link, self.point(st))
         Rt = self._frame_rotation(st).T
         return self.D[:, :3] @ (Rt @ J[:3]) + self.D[:, 3:] @ (Rt @ J[3:])
 
-    def jacobian_and_derivative(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray]:
-        """A and dA/dtheta_i stacked as (n, m, n)."""
-        p = self.point(st)
-        J = st.point_jacobian(self.link, p)
-        H = st.point_hessian(self.link, p, J)
+    def jacobian_and_derivative(self, st: KinematicState, J: np.ndarray | None = None,
+                                H: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """A and dA/dtheta_i stacked as (n, m, n); J and H, F_c's point Jacobian and Hessian, when
+        the caller has them already (:meth:`KinematicState.point_derivatives`)."""
+        if J is None or H is None:
+            p = self.point(st)
+            J = st.point_jacobian(self.link, p)
+            H = st.point_hessian(self.link, p, J)
         Rt = self._frame_rotation(st).T
         DRl = self.D[:, :3] @ Rt          # rows of D in F0 axes: d_r
         DRa = self.D[:, 3:] @ Rt
@@ -102,8 +105,7 @@ class HolonomicConstraint:
             # (z_i x d_r) . x = z_i . (d_r x x) to dA_i for every column x of J.
             k = self.link
             m, n = A.shape
-            W = cross(DRl[:, None, :], J[None, :3, :].transpose(0, 2, 1)[0][None]) \
-                + cross(DRa[:, None, :], J[None, 3:, :].transpose(0, 2, 1)[0][None])   # (m, n, 3)
+            W = cross(DRl[:, None, :], J[:3].T) + cross(DRa[:, None, :], J[3:].T)   # (m, n, 3)
             dA[:k] += (st.z[:k] @ W.reshape(m * n, 3).T).reshape(k, m, n)
         return A, dA
 
@@ -135,19 +137,33 @@ class ConstraintSet:
             return self._constant_v_d.copy()
         return self._stack_v_d(t)
 
-    def jacobian(self, st: KinematicState) -> np.ndarray:
+    def jacobian(self, st: KinematicState, J: np.ndarray | None = None) -> np.ndarray:
         if not self.items:
             return np.zeros((0, st.n))
-        return np.vstack([c.jacobian(st) for c in self.items])
+        if J is None:
+            return np.vstack([c.jacobian(st) for c in self.items])
+        return np.vstack([c.jacobian(st, J[i]) for i, c in enumerate(self.items)])
 
-    def jacobian_and_derivative(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+    def jacobian_and_derivative(self, st: KinematicState, J: np.ndarray | None = None,
+                                H: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Stacked A and dA; J (k, 6, n) and H (k, n, 6, n) optionally hold each item's point
+        Jacobian and Hessian, in order."""
         if not self.items:
             return np.zeros((0, st.n)), np.zeros((st.n, 0, st.n))
-        parts = [c.jacobian_and_derivative(st) for c in self.items]
+        if J is None or H is None:
+            parts = [c.jacobian_and_derivative(st) for c in self.items]
+        else:
+            parts = [c.jacobian_and_derivative(st, J[i], H[i]) for i, c in enumerate(self.items)]
+        if len(parts) == 1:
+            return parts[0]
         return np.vstack([a for a, _ in parts]), np.concatenate([d for _, d in parts], axis=1)
 
     def points(self, st: KinematicState) -> list[np.ndarray]:
         return [c.point(st) for c in self.items]
+
+    @property
+    def links(self) -> list[int]:
+        return [c.link for c in self.items]
 
     @property
     def has_feedback(self) -> bool:

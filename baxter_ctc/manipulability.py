@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .kinematics import _NEXT, _PREV, cross
+
 #: Below this w the gradient of sqrt(det) is unbounded; we report 0 instead of inf.
 SINGULAR_W = 1e-12
 
@@ -28,46 +30,89 @@ def manipulability(J: np.ndarray) -> float:
     r, c = J.shape
     if r > c:
         return 0.0
-    d = np.linalg.det(J @ J.T)
+    d, _ = det_and_solve(J @ J.T)
     return float(np.sqrt(d)) if d > 0.0 else 0.0
 
 
 def manipulability_and_gradient(J: np.ndarray, dJ: np.ndarray) -> tuple[float, np.ndarray]:
     """w(J) and dw/dtheta given dJ/dtheta_i stacked as (n, rows, cols).
 
-    dw/dtheta_i = w tr(J^T M^-1 dJ_i), M = J J^T.
+    dw/dtheta_i = w tr(J^T M^-1 dJ_i), M = J J^T. J (..., rows, cols) and dJ (..., n, rows, cols)
+    may carry a batch of configurations in front; w and the gradient then do too.
     """
-    w = manipulability(J)
+    if J.ndim > 2:
+        return _batched_manipulability_and_gradient(J, dJ)
     n = dJ.shape[0]
+    r, c = J.shape
+    if r > c:
+        return 0.0, np.zeros(n)
+    d, G = det_and_solve(J @ J.T, J)          # G = M^-1 J
+    w = float(np.sqrt(d)) if d > 0.0 else 0.0
     if w < SINGULAR_W:
         return w, np.zeros(n)
-    G = np.linalg.solve(J @ J.T, J)          # M^-1 J
     return w, w * (dJ.reshape(n, -1) @ G.ravel())
+
+
+def _batched_manipulability_and_gradient(J: np.ndarray, dJ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    batch, (r, c), n = J.shape[:-2], J.shape[-2:], dJ.shape[-3]
+    if r > c:
+        return np.zeros(batch), np.zeros(batch + (n,))
+    M = J @ J.swapaxes(-1, -2)
+    d = np.linalg.det(M)
+    w = np.sqrt(np.maximum(d, 0.0))
+    singular = w < SINGULAR_W
+    if np.any(singular):      # keep the solve defined; those gradients are reported as 0
+        M = np.where(singular[..., None, None], np.eye(r), M)
+        w = np.where(singular, 0.0, w)
+    G = np.linalg.solve(M, J)
+    g = (dJ.reshape(batch + (n, r * c)) @ G.reshape(batch + (r * c, 1)))[..., 0]
+    return w, w[..., None] * g
 
 
 def projector(A: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Q = I - A^+ A and A^+ = A^T (A A^T)^-1 (A full row rank, as the constraint checks ensure
     away from singular configurations; the SVD-based pinv is the fallback there)."""
-    if A.shape[0] == 0:
+    m = A.shape[0]
+    if m == 0:
         return np.eye(n), np.zeros((n, 0))
     G = A @ A.T
-    try:
-        L = np.linalg.cholesky(G)          # fails when A loses row rank
-        if np.min(np.diag(L)) ** 2 < 1e-12 * np.max(np.diag(G)):
-            raise np.linalg.LinAlgError("ill-conditioned")
-        Ap = np.linalg.solve(G, A).T
-    except np.linalg.LinAlgError:
+    Ap = None
+    if m == 1:                      # one constraint row, the thesis' case: no factorisation needed
+        if G[0, 0] > 0.0:
+            Ap = A.T / G[0, 0]
+    else:
+        try:
+            d = np.linalg.cholesky(G).diagonal()   # fails when A loses row rank
+            if d.min() ** 2 >= 1e-12 * G.diagonal().max():
+                Ap = np.linalg.solve(G, A).T
+        except np.linalg.LinAlgError:
+            pass
+    if Ap is None:
         Ap = np.linalg.pinv(A)
     return np.eye(n) - Ap @ A, Ap
+
+
+def det_and_solve(M: np.ndarray, B: np.ndarray | None = None) -> tuple[float, np.ndarray | None]:
+    """(det M, M^-1 B) for a small symmetric positive semidefinite M; None for M^-1 B when det <= 0
+    or B is None.
+
+    For 3 x 3 (position-only tracking) the inverse comes from the cofactors, the cross products
+    of M's rows, which is one numpy call where det and solve would be two LAPACK round trips.
+    """
+    if M.shape == (3, 3):
+        C = cross(M.take(_NEXT, 0), M.take(_PREV, 0))      # rows r1 x r2, r2 x r0, r0 x r1
+        d = float(M[0] @ C[0])
+        return d, (C.T @ B) / d if d > 0.0 and B is not None else None
+    d = float(np.linalg.det(M))
+    return d, np.linalg.solve(M, B) if d > 0.0 and B is not None else None
 
 
 def constrained_manipulability(Je: np.ndarray, A: np.ndarray) -> float:
     """w_r = sqrt(det(Je Q Je^T)) with Je the selected rows of the end-effector Jacobian."""
     Q, _ = projector(A, Je.shape[1])
-    M = Je @ Q @ Je.T
     if Je.shape[0] > Je.shape[1] - A.shape[0]:
         return 0.0
-    d = np.linalg.det(M)
+    d, _ = det_and_solve(Je @ Q @ Je.T)
     return float(np.sqrt(d)) if d > 0.0 else 0.0
 
 
@@ -80,14 +125,12 @@ def constrained_manipulability_and_gradient(Je: np.ndarray, dJe: np.ndarray,
     """
     n = Je.shape[1]
     Q, Ap = projector(A, n)
-    M = Je @ Q @ Je.T
-    w = 0.0
-    if Je.shape[0] <= n - A.shape[0]:
-        d = np.linalg.det(M)
-        w = float(np.sqrt(d)) if d > 0.0 else 0.0
+    if Je.shape[0] > n - A.shape[0]:
+        return 0.0, np.zeros(dJe.shape[0])
+    d, MinvJ = det_and_solve(Je @ Q @ Je.T, Je)    # M^-1 Je
+    w = float(np.sqrt(d)) if d > 0.0 else 0.0
     if w < SINGULAR_W:
         return w, np.zeros(dJe.shape[0])
-    MinvJ = np.linalg.solve(M, Je)             # M^-1 Je
     nq = dJe.shape[0]
     g = dJe.reshape(nq, -1) @ (MinvJ @ Q).ravel()
     if A.shape[0]:

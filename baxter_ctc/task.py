@@ -56,6 +56,7 @@ class TrackingTask:
         self.frame_b = AttachedFrame(self.b, np.eye(3), np.zeros(3))
         self.n = kinematics.n
         self.m = self.constraints.m
+        self._links = [kinematics.end_effector.link, self.b] + self.constraints.links
 
     def evaluate(self, q: np.ndarray, gradients: bool = True) -> TaskState:
         st = self.kinematics.state(q)
@@ -64,30 +65,35 @@ class TrackingTask:
     def evaluate_state(self, st: KinematicState, gradients: bool = True) -> TaskState:
         rows = self.rows
         b = self.b
-        p_e, R_e = st.pose(self.kinematics.end_effector)
-        Je_full = st.point_jacobian(self.kinematics.end_effector.link, p_e)
-        Je = Je_full[rows]
-        ob = st.o[b - 1]
-        Jb_full = st.point_jacobian(b, ob)
-        Jb = Jb_full[rows, :b]
+        ee = self.kinematics.end_effector
+        p_e, R_e = st.pose(ee)
+        # F_e, the origin of F_b and every constrained point F_c in one pass.
+        points = np.concatenate(([p_e, st.o[b - 1]], self.constraints.points(st))) if self.m \
+            else np.stack((p_e, st.o[b - 1]))
+        J, H = st.point_derivatives(self._links, points, hessians=gradients)
+        Je = J[0, rows]
+        Jb = J[1, rows, :b]
         if not gradients:
-            A = self.constraints.jacobian(st)
+            A = self.constraints.jacobian(st, J[2:])
             return TaskState(st.q, st, p_e, R_e, Je, A, manipulability(Jb),
                              constrained_manipulability(Je, A))
-        He = st.point_hessian(self.kinematics.end_effector.link, p_e, Je_full)[:, rows, :]
-        Hb = st.point_hessian(b, ob, Jb_full)[:, rows, :b]
-        A, dA = self.constraints.jacobian_and_derivative(st)
+        He = H[0][:, rows, :]
+        Hb = H[1][:, rows, :b]
+        A, dA = self.constraints.jacobian_and_derivative(st, J[2:], H[2:])
         w_b, g_b = manipulability_and_gradient(Jb, Hb)
         w_r, g_r = constrained_manipulability_and_gradient(Je, He, A, dA)
         return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA)
 
     def w_b_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
-        """w_b and its exact gradient alone: F_b's Jacobian and Hessian, nothing about F_e or A."""
-        st = self.kinematics.state(q)
+        """w_b and its exact gradient alone: F_b's Jacobian and Hessian, nothing about F_e or A.
+
+        q may be a batch (..., n) of configurations, answered in one vectorised pass."""
+        q = np.asarray(q, dtype=float)
+        st = self.kinematics.state(q) if q.ndim == 1 else self.kinematics.states(q)
         b = self.b
-        ob = st.o[b - 1]
+        ob = st.o[..., b - 1, :]
         J = st.point_jacobian(b, ob)
-        return manipulability_and_gradient(J[self.rows, :b], st.point_hessian(b, ob, J)[:, self.rows, :b])
+        return manipulability_and_gradient(J[..., self.rows, :b], st.point_hessian(b, ob, J)[..., self.rows, :b])
 
     def constraint_points(self, q_or_state) -> list[np.ndarray]:
         st = q_or_state if isinstance(q_or_state, KinematicState) else self.kinematics.state(q_or_state)

@@ -104,3 +104,40 @@ def test_sqp_solvers_reach_the_same_commands(experiment):
     b = run_experiment(load_experiment(experiment, ["methods.sqp.solver=slsqp"]), "sqp", duration=1.0)
     np.testing.assert_allclose(a.series.u, b.series.u, atol=1e-5)
     assert a.metrics["fallbacks"] == b.metrics["fallbacks"] == 0
+
+
+@pytest.mark.parametrize("experiment", ["scleronomic", "rheonomic"])
+def test_kc_stacked_solve_equals_the_nested_pseudo_inverses(experiment):
+    """KC's one-solve form of (3.12)-(3.14) gives the thesis' nested composition, gradients included."""
+    cfg = load_experiment(experiment)
+    c = Controller(cfg, "kc")
+    kc, task = c.method, c.task
+    rng = np.random.default_rng(3)
+    q0 = np.asarray(cfg.initial_joint_angles)
+    for _ in range(20):
+        q = q0 + rng.uniform(-0.3, 0.3, q0.size)
+        ts = task.evaluate(q)
+        u_p, v_d = rng.normal(size=3) * 0.05, rng.normal(size=task.m) * 0.01
+        mu = 10.0 * ts.grad_w_b + 2.0 * ts.grad_w_r
+        fast = kc.stacked_solution(ts.J_e[:3], ts.A, u_p, v_d, mu)
+        slow = kc.nested_solution(ts.J_e[:3], ts.A, u_p, v_d, mu)
+        assert fast[0] is not None
+        np.testing.assert_allclose(fast[0], slow[0], atol=1e-10)
+        np.testing.assert_allclose(fast[1], slow[1], atol=1e-10)
+        # the null-space term moves neither the end-effector nor the constrained point
+        np.testing.assert_allclose(ts.J_e[:3] @ fast[1], 0.0, atol=1e-10)
+        np.testing.assert_allclose(ts.A @ fast[1], 0.0, atol=1e-10)
+
+
+def test_kc_hands_a_singular_stack_to_the_nested_pseudo_inverses():
+    cfg = load_experiment("scleronomic")
+    kc = Controller(cfg, "kc").method
+    Je = np.zeros((3, 7))
+    Je[0, 0] = Je[1, 1] = 1.0
+    Je[2] = Je[1] * (1.0 + 1e-9)     # two end-effector rows almost parallel
+    A = np.zeros((1, 7))
+    A[0, 6] = 1.0
+    u_task, _ = kc.stacked_solution(Je, A, np.array([0.1, 0.2, 0.2]), np.zeros(1), None)
+    assert u_task is None
+    u, _ = kc.nested_solution(Je, A, np.array([0.1, 0.2, 0.2]), np.zeros(1), None)
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) < 1.0

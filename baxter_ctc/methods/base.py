@@ -92,9 +92,11 @@ class TrackingMethod(ABC):
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on u from the speed limits and from theta^- <= theta + u T <= theta^+."""
         T = self.T
+        vmax = self.vmax
         # A joint already past a limit is sent back no faster than its speed limit allows.
-        hi = np.clip((self.limits.upper - q) / T, -self.vmax, self.vmax)
-        lo = np.clip((self.limits.lower - q) / T, -self.vmax, self.vmax)
+        # (minimum/maximum rather than np.clip, whose dispatch costs more than the arithmetic here)
+        hi = np.minimum(np.maximum((self.limits.upper - q) / T, -vmax), vmax)
+        lo = np.minimum(np.maximum((self.limits.lower - q) / T, -vmax), vmax)
         return np.minimum(lo, hi), hi
 
     @abstractmethod
@@ -150,7 +152,7 @@ class TrackingMethod(ABC):
             self.fallbacks += 1
         info.solve_time = elapsed
         lo, hi = self.velocity_bounds(q)
-        u = np.clip(u, lo, hi)
+        u = np.minimum(np.maximum(u, lo), hi)
         self.u_prev = u
         self.steps += 1
         return u, info

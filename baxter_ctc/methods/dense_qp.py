@@ -38,6 +38,7 @@ class DenseQP:
                            eps_abs=self.eps, eps_rel=self.eps, max_iter=self.max_iter,
                            polish_refine_iter=5)
         self._shape = (r, n)
+        self._Px = P[self._P_rows, self._P_cols]
 
     @staticmethod
     def _A_values(M: np.ndarray) -> np.ndarray:
@@ -54,7 +55,12 @@ class DenseQP:
         if self._solver is None or self._shape != M.shape:
             self._setup(P, c, M, l, u)
         else:
-            self._solver.update(q=c, l=l, u=u, Px=P[self._P_rows, self._P_cols], Ax=self._A_values(M))
+            Px = P[self._P_rows, self._P_cols]
+            if np.array_equal(Px, self._Px):     # SQP's Hessian stays lambda I: no refactoring of P
+                self._solver.update(q=c, l=l, u=u, Ax=self._A_values(M))
+            else:
+                self._solver.update(q=c, l=l, u=u, Px=Px, Ax=self._A_values(M))
+            self._Px = Px
         res = self._solver.solve(raise_error=False)
         ok = res.info.status_val in _OK
         return (np.asarray(res.x, dtype=float) if ok else None), str(res.info.status), int(res.info.iter)

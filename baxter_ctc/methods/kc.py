@@ -56,31 +56,72 @@ class KinematicControl(TrackingMethod):
     def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
         p: KCParams = self.params  # type: ignore[assignment]
         Je = ts.J_e[:3]
-        A = ts.A
         u_p = np.asarray(p.K_p) * (ref.p_d - ts.p_e) + ref.p_d_dot
+        mu = self.secondary_gradient(q, ts)
+        u_task, u_null = self.stacked_solution(Je, ts.A, u_p, ref.v_d, mu)
+        if u_task is None:
+            u_task, u_null = self.nested_solution(Je, ts.A, u_p, ref.v_d, mu)
+        return self._limit(u_task, u_null, p.velocity_limiting)
+
+    def secondary_gradient(self, q: np.ndarray, ts: TaskState) -> np.ndarray | None:
+        """mu = k_b grad w_b + k_r grad w_r + K_0 grad beta, or None when every gain is zero."""
+        p: KCParams = self.params  # type: ignore[assignment]
+        mu = None
+        if p.k_b:
+            mu = p.k_b * ts.grad_w_b
+        if p.k_r:
+            mu = p.k_r * ts.grad_w_r + (0.0 if mu is None else mu)
+        if p.k_q:
+            mu = p.k_q * joint_limit_gradient(q, self.limits.lower, self.limits.upper) + (0.0 if mu is None else mu)
+        return mu
+
+    #: Below this reciprocal condition number squared of K K^T the stacked solve hands over to the
+    #: SVD-based nested one, whose pseudo-inverses truncate the near-singular directions.
+    STACKED_RCOND = 1e-12
+
+    def stacked_solution(self, Je: np.ndarray, A: np.ndarray, u_p: np.ndarray, v_d: np.ndarray,
+                         mu: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray]:
+        """(u_task, u_null) of (3.12)-(3.14) from one 4 x 4 solve, or (None, _) near a singularity.
+
+        With K = [A; J_e] of full row rank, A^+ v_d + N_A J_r^+ (u_p - J_e A^+ v_d) is the
+        minimum-norm solution of K u = [v_d; u_p], K^T (K K^T)^-1 [v_d; u_p], and N_A (I - J_r^+ J_r)
+        N_A^T mu = (I - K^+ K) mu: the nested pseudo-inverses and the SVD of A collapse to a single
+        small solve. The Cholesky factor only tells whether K is well conditioned.
+        """
+        K = np.concatenate((A, Je)) if A.shape[0] else Je
+        G = K @ K.T
+        try:
+            L = np.linalg.cholesky(G)
+        except np.linalg.LinAlgError:
+            return None, np.zeros(self.n)
+        d = np.diagonal(L)
+        if d.min() ** 2 < self.STACKED_RCOND * d.max() ** 2:
+            return None, np.zeros(self.n)
+        rhs = np.concatenate((v_d, u_p)) if A.shape[0] else u_p
+        if mu is None:
+            return K.T @ np.linalg.solve(G, rhs), np.zeros(self.n)
+        Y = np.linalg.solve(G, np.column_stack((rhs, K @ mu)))
+        KtY = K.T @ Y
+        return KtY[:, 0], mu - KtY[:, 1]
+
+    def nested_solution(self, Je: np.ndarray, A: np.ndarray, u_p: np.ndarray, v_d: np.ndarray,
+                        mu: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(u_task, u_null) exactly as (3.12)-(3.14) compose them, with truncated pseudo-inverses:
+        defined at singular configurations too."""
         if A.shape[0]:
-            Ap = np.linalg.pinv(A)
-            u0 = Ap @ ref.v_d
+            u0 = np.linalg.pinv(A) @ v_d
             N = null_space_basis(A, self.n)
         else:
             u0 = np.zeros(self.n)
             N = np.eye(self.n)
         Jr = Je @ N
         Jr_pinv = np.linalg.pinv(Jr, rcond=1e-8)
-        u_f = Jr_pinv @ (u_p - Je @ u0)
-        u_task = u0 + N @ u_f
-        mu = np.zeros(self.n)
-        if p.k_b:
-            mu += p.k_b * ts.grad_w_b
-        if p.k_r:
-            mu += p.k_r * ts.grad_w_r
-        if p.k_q:
-            mu += p.k_q * joint_limit_gradient(q, self.limits.lower, self.limits.upper)
+        u_task = u0 + N @ (Jr_pinv @ (u_p - Je @ u0))
         u_null = np.zeros(self.n)
-        if np.any(mu):
+        if mu is not None and np.any(mu):
             z = N.T @ mu
             u_null = N @ (z - Jr_pinv @ (Jr @ z))
-        return self._limit(u_task, u_null, p.velocity_limiting)
+        return u_task, u_null
 
     def _limit(self, u_task: np.ndarray, u_null: np.ndarray, mode: str) -> tuple[np.ndarray, StepInfo]:
         """Meet the speed limits, giving way in the secondary (null-space) term first."""

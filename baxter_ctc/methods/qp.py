@@ -97,14 +97,15 @@ class QuadraticProgramming(TrackingMethod):
         if p.derivatives == "gradient_only":
             return g, np.zeros((n, n))
         # Central differences of the exact gradients. w_b depends on theta_1..b only, so its part
-        # needs the first b columns and only F_b's kinematics; w_r needs every column.
+        # needs the first b columns and only F_b's kinematics, all 2b configurations in one batch;
+        # w_r needs every column.
         h = 1e-5
         H = np.zeros((n, n))
         if p.alpha_b:
-            for i in range(self.task.b):
-                gp = self.task.w_b_and_gradient(q + h * E[i])[1]
-                gm = self.task.w_b_and_gradient(q - h * E[i])[1]
-                H[:, i] += p.alpha_b * (gp - gm) / (2 * h)
+            b = self.task.b
+            steps = h * E[:b]
+            _, grads = self.task.w_b_and_gradient(np.concatenate((q + steps, q - steps)))
+            H[:, :b] += p.alpha_b * (grads[:b] - grads[b:]).T / (2 * h)
         if p.alpha_r:
             for i in range(n):
                 gp = self.task.evaluate(q + h * E[i]).grad_w_r

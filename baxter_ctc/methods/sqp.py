@@ -202,12 +202,14 @@ class SequentialQuadraticProgramming(TrackingMethod):
         A_now = s_c * ts.A if s_c < 1.0 else 0.0
         min_norm = p.objective == "min_norm"
         lam = 1.0 if min_norm else max(p.damping, 1e-6)
-        P = lam * np.eye(n)
         qp = getattr(self, "_dense_qp", None)
         if qp is None:
             qp = self._dense_qp = DenseQP(eps=1e-10, max_iter=4000)
+        if getattr(self, "_P_lam", None) != lam:
+            self._P, self._P_lam = lam * np.eye(n), lam
+        P = self._P
         self._target = self._tracking_target(ts, ref)
-        u = np.clip(self.u_prev, blo, bhi)
+        u = np.minimum(np.maximum(self.u_prev, blo), bhi)
         status, it, converged = "ok", 0, False
         for it in range(1, p.max_iter + 1):
             s = self.task.evaluate(q + u * T, gradients=not min_norm or self.task.m > 0)
@@ -219,11 +221,11 @@ class SequentialQuadraticProgramming(TrackingMethod):
             rows = [-T * s.J_e[:3]]
             if self.task.m:
                 rows.append(A_now + s_c * s.A + s_c * T * (s.dA @ u).T)
-            Jc = np.vstack(rows)
+            Jc = np.concatenate(rows)
             du, status, _ = qp.solve(P, g, Jc, -c, -c, blo - u, bhi - u)
             if du is None:
                 return u, False, status, it
-            u = np.clip(u + du, blo, bhi)
+            u = np.minimum(np.maximum(u + du, blo), bhi)
             if np.max(np.abs(du)) * T < p.step_tol:
                 converged = True
                 break
