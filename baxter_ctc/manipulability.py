@@ -58,13 +58,21 @@ def _batched_manipulability_and_gradient(J: np.ndarray, dJ: np.ndarray) -> tuple
     if r > c:
         return np.zeros(batch), np.zeros(batch + (n,))
     M = J @ J.swapaxes(-1, -2)
-    d = np.linalg.det(M)
+    if r == 3:                # cofactors, as in det_and_solve, for the whole batch
+        C = cross(M.take(_NEXT, -2), M.take(_PREV, -2))
+        d = (M[..., 0, :] * C[..., 0, :]).sum(-1)
+        adj = C.swapaxes(-1, -2)
+    else:
+        d = np.linalg.det(M)
     w = np.sqrt(np.maximum(d, 0.0))
     singular = w < SINGULAR_W
-    if np.any(singular):      # keep the solve defined; those gradients are reported as 0
+    if singular.any():        # keep the solve defined; those gradients are reported as 0
         M = np.where(singular[..., None, None], np.eye(r), M)
+        d = np.where(singular, 1.0, d)
         w = np.where(singular, 0.0, w)
-    G = np.linalg.solve(M, J)
+        if r == 3:
+            adj = np.where(singular[..., None, None], np.eye(r), adj)
+    G = (adj @ J) / d[..., None, None] if r == 3 else np.linalg.solve(M, J)
     g = (dJ.reshape(batch + (n, r * c)) @ G.reshape(batch + (r * c, 1)))[..., 0]
     return w, w[..., None] * g
 

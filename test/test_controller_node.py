@@ -257,3 +257,40 @@ def test_start_service_and_restart_in_lockstep(ros_env: Dict[str, str], tmp_path
         probe.close()
         codes = stop_all(ctrl, sim)
     assert codes == {'controller': 0, 'sim': 0}, (stderr_text(ctrl), stderr_text(sim))
+
+
+@pytest.mark.timeout(90)
+def test_diagnostics_rate_thins_the_diagnostics_but_not_the_step_records(ros_env: Dict[str, str],
+                                                                        tmp_path: Path) -> None:
+    """At 500 Hz with diagnostics_rate 100 Hz the position/error/manipulability/constraint topics
+    carry every 5th step and the last, while ~/command and ~/solve carry every step."""
+    from geometry_msgs.msg import PointStamped, Vector3Stamped
+
+    sim = start('sim', {'mode': 'lockstep', 'control_period': 0.002}, ros_env, tmp_path)
+    ctrl = start('controller', {'method': 'kc', 'duration': 0.2, 'rate': 500.0, 'trigger': 'joint_state',
+                                'use_sim_time': True, 'diagnostics_rate': 100.0, 'auto_start': False,
+                                'exit_on_finish': False}, ros_env, tmp_path)
+    from std_srvs.srv import Trigger
+
+    probe = Probe(ros_env)
+    try:
+        echo = probe.subscribe(JointState, '/controller/command')
+        solve = probe.subscribe(Vector3Stamped, '/controller/solve')
+        desired = probe.subscribe(PointStamped, '/controller/desired_position')
+        constraint = probe.subscribe(Vector3Stamped, '/controller/constraint/elbow_point')
+        status = probe.subscribe(DiagnosticArray, '/controller/status')
+        assert probe.spin_until(lambda: status, 60, alive=[sim, ctrl])
+        probe.spin(1.0)
+        res = probe.call(Trigger, '/controller/start', Trigger.Request())
+        assert res.success, res.message
+        assert probe.spin_until(lambda: status[-1][1].status[0].message == 'finished', 30, alive=[sim, ctrl])
+        probe.spin(0.5)
+    finally:
+        probe.close()
+        codes = stop_all(ctrl, sim)
+    assert codes == {'controller': 0, 'sim': 0}, (stderr_text(ctrl), stderr_text(sim))
+    steps = [stamp_s(m) for _, m in echo]
+    assert len(steps) == 101 and len(solve) == 101          # t = 0, 0.002, ..., 0.2
+    kept = [stamp_s(m) for _, m in desired]
+    assert kept == pytest.approx(steps[::5], abs=1e-9) and len(kept) == 21
+    assert len(constraint) == len(kept)

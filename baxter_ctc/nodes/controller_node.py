@@ -235,6 +235,9 @@ class ControllerNode(Node):
         duration = d(self, 'duration', 0.0, "run length (s); 0 = the experiment's duration")
         trigger = d(self, 'trigger', 'timer', 'timer (fixed rate on the ROS clock) or joint_state '
                     '(lockstep: one command per new joint state)')
+        diag_rate = d(self, 'diagnostics_rate', 100.0, 'desired/actual position, tracking error, '
+                      'manipulability and constraint topics at most this often (Hz; every k-th step); '
+                      '0 = every step. ~/command and ~/solve go every step (the bag metrics read them)')
         self.rate = as_float('rate', rate, lo=0.0)
         self.joint_names = as_names('joint_names', _plain(names), 7)
         self.joint_states_topic = as_topic('joint_states_topic', js_topic)
@@ -245,6 +248,7 @@ class ControllerNode(Node):
         self.exit_on_finish = as_bool('exit_on_finish', exit_on_finish)
         self.run_duration = as_float('duration', duration, lo=0.0)
         self.trigger = as_str('trigger', trigger, TRIGGERS)
+        self.diagnostics_rate = as_float('diagnostics_rate', diag_rate, lo=0.0)
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
 
     def _check_unknown_overrides(self) -> None:
@@ -586,6 +590,14 @@ class ControllerNode(Node):
             u = np.zeros(7)
         self._send(self.codec.encode(u, self._stamp_msg(stamp)))
 
+    def _diagnostics_every(self) -> int:
+        """Steps between two sets of diagnostics: 1 up to diagnostics_rate, e.g. 5 at 500 Hz for
+        100 Hz. At 500 Hz the five topics would double the messages of a step, and on two cores
+        the controller and the recorder then miss periods."""
+        if self.diagnostics_rate <= 0.0:
+            return 1
+        return max(1, int(round(1.0 / (self.T * self.diagnostics_rate))))
+
     def _publish_diagnostics(self, out: ControlOutput, u: np.ndarray, stamp_ns: int) -> None:
         stamp = self._stamp_msg(stamp_ns)
         echo = JointState()  # first: its publish time is the command's (latency measurements)
@@ -593,6 +605,10 @@ class ControllerNode(Node):
         echo.name = self.joint_names
         echo.velocity = [float(x) for x in u]
         self._echo_pub.publish(echo)
+        info = out.info
+        self._solve_pub.publish(self._vec(stamp, info.solve_time, info.iterations, float(info.fallback)))
+        if (self.steps - 1) % self._diagnostics_every() and not out.finished:
+            return
 
         def point(p: np.ndarray) -> PointStamped:
             m = PointStamped()
@@ -600,19 +616,20 @@ class ControllerNode(Node):
             m.point.x, m.point.y, m.point.z = (float(v) for v in p)
             return m
 
-        def vec(x: float, y: float, z: float, frame: str = '') -> Vector3Stamped:
-            m = Vector3Stamped()
-            m.header.stamp, m.header.frame_id = stamp, frame
-            m.vector.x, m.vector.y, m.vector.z = float(x), float(y), float(z)
-            return m
-
+        vec = self._vec
         self._desired_pub.publish(point(out.p_d))
         self._actual_pub.publish(point(out.p_e))
-        self._error_pub.publish(vec(*out.error, frame='base'))
-        self._manip_pub.publish(vec(out.w_b, out.w_r, 0.0))
-        self._solve_pub.publish(vec(out.info.solve_time, out.info.iterations, float(out.info.fallback)))
+        self._error_pub.publish(vec(stamp, *out.error, frame='base'))
+        self._manip_pub.publish(vec(stamp, out.w_b, out.w_r, 0.0))
         for k, pub in enumerate(self._constraint_pubs):
-            pub.publish(vec(out.v_c[k], out.v_d[k], out.drift[k]))
+            pub.publish(vec(stamp, out.v_c[k], out.v_d[k], out.drift[k]))
+
+    @staticmethod
+    def _vec(stamp: Any, x: float, y: float, z: float, frame: str = '') -> Vector3Stamped:
+        m = Vector3Stamped()
+        m.header.stamp, m.header.frame_id = stamp, frame
+        m.vector.x, m.vector.y, m.vector.z = float(x), float(y), float(z)
+        return m
 
     def _publish_status(self) -> None:
         self._watch_clock()
