@@ -78,6 +78,22 @@ def _column_masks(links: tuple[int, ...], n: int) -> np.ndarray:
     return m
 
 
+_SECOND: dict[int, tuple[np.ndarray, ...]] = {}
+
+
+def _second_derivative_indices(k: int) -> tuple[np.ndarray, ...]:
+    """Index arrays over (i, j, c) for point_jacobian_second_derivative, built once per k."""
+    idx = _SECOND.get(k)
+    if idx is None:
+        i, j, c = np.ogrid[:k, :k, :k]
+        a, b = np.minimum(i, c), np.maximum(i, c)
+        j = np.broadcast_to(j, (k, k, k))
+        idx = (np.broadcast_to(a, (k, k, k)), np.broadcast_to(b, (k, k, k)), np.minimum(j, b),
+               np.maximum(j, b), j, (j < a)[..., None].astype(float))
+        _SECOND[k] = idx
+    return idx
+
+
 @dataclass(frozen=True)
 class AttachedFrame:
     """A frame rigidly attached to link F_k (k = 1..n), at offset (R_off, p_off) from F_k."""
@@ -143,6 +159,28 @@ class KinematicState:
         H[..., :k, :3, :k] = lin.swapaxes(-1, -2)
         H[..., :k, 3:, :k] = self._angular_hessian()[..., :k, :, :k]
         return H
+
+    def point_jacobian_second_derivative(self, link: int, p: np.ndarray,
+                                         J: np.ndarray | None = None) -> np.ndarray:
+        """d^2 J_v / dtheta_i dtheta_j of the linear rows of :meth:`point_jacobian`, (n, n, 3, n).
+
+        Differentiating d v_c / d theta_i = z_a x v_b (a = min(i, c), b = max(i, c)) once more:
+        d/d theta_j (z_a x v_b) = [j < a] (z_j x z_a) x v_b + z_a x (z_min(j,b) x v_max(j,b)),
+        closed form again, which makes the Hessian of w_b exact (QP's objective model).
+        """
+        if J is None:
+            J = self.point_jacobian(link, p)
+        n, k = self.n, link
+        z = self.z[:k]
+        v = J[:3, :k].T                                   # (k, 3)
+        C1 = cross(z[:, None, :], v[None, :, :])          # z_x x v_y
+        ZZ = cross(z[:, None, :], z[None, :, :])          # z_x x z_y
+        a, b, jb_lo, jb_hi, j, j_before_a = _second_derivative_indices(k)
+        inner = C1[jb_lo, jb_hi]                          # d v_b / d theta_j, (k, k, k, 3)
+        out = cross(z[a], inner) + cross(ZZ[j, a], v[b]) * j_before_a
+        T = np.zeros((n, n, 3, n))
+        T[:k, :k, :, :k] = out.transpose(0, 1, 3, 2)
+        return T
 
     def point_derivatives(self, links: Sequence[int], points: np.ndarray,
                           hessians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:

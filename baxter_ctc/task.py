@@ -13,7 +13,8 @@ import numpy as np
 
 from .constraints import ConstraintSet
 from .kinematics import AttachedFrame, KinematicState, Kinematics
-from .manipulability import constrained_manipulability_and_gradient, manipulability_and_gradient, manipulability, constrained_manipulability
+from .manipulability import (constrained_manipulability, constrained_manipulability_and_gradient,
+                             manipulability, manipulability_and_gradient, manipulability_hessian)
 
 #: Rows of a 6-D twist kept by the selection S: position-only S = [I3 0], or the full pose.
 SELECTIONS: dict[str, tuple[int, ...]] = {"position": (0, 1, 2), "pose": (0, 1, 2, 3, 4, 5)}
@@ -94,6 +95,19 @@ class TrackingTask:
         ob = st.o[..., b - 1, :]
         J = st.point_jacobian(b, ob)
         return manipulability_and_gradient(J[..., self.rows, :b], st.point_hessian(b, ob, J)[..., self.rows, :b])
+
+    def w_b_hessian(self, q_or_state: np.ndarray | KinematicState) -> tuple[float, np.ndarray, np.ndarray]:
+        """w_b, its gradient and its exact Hessian (position-only selection, where the kinematic
+        second derivatives are closed form; see :meth:`KinematicState.point_jacobian_second_derivative`)."""
+        if self.selection != "position":
+            raise ValueError("the exact w_b Hessian needs selection: position")
+        st = q_or_state if isinstance(q_or_state, KinematicState) else self.kinematics.state(q_or_state)
+        b = self.b
+        ob = st.o[b - 1]
+        J = st.point_jacobian(b, ob)
+        H = st.point_hessian(b, ob, J)
+        T = st.point_jacobian_second_derivative(b, ob, J)
+        return manipulability_hessian(J[:3, :b], H[:, :3, :b], T[:, :, :, :b])
 
     def constraint_points(self, q_or_state) -> list[np.ndarray]:
         st = q_or_state if isinstance(q_or_state, KinematicState) else self.kinematics.state(q_or_state)

@@ -103,3 +103,21 @@ def test_point_derivatives_equal_the_point_by_point_ones(kin):
     J2, H2 = st.point_derivatives(links, points, hessians=False)
     np.testing.assert_array_equal(J2, J)
     assert H2 is None
+
+
+def test_jacobian_second_derivative_matches_finite_differences_of_the_hessian(kin):
+    rng = np.random.default_rng(6)
+    for link, off in [(4, np.zeros(3)), (7, np.array([0.0, 0.0, 0.12])), (3, np.array([0.02, -0.01, 0.05]))]:
+        q = _random_q(kin, rng)
+        st = kin.state(q)
+        T = st.point_jacobian_second_derivative(link, st.point(link, off))
+        np.testing.assert_allclose(T, T.transpose(1, 0, 2, 3), atol=1e-15)   # mixed partials commute
+        h = 1e-6
+        for j in range(7):
+            e = np.zeros(7)
+            e[j] = h
+            sp, sm = kin.state(q + e), kin.state(q - e)
+            Hp = sp.point_hessian(link, sp.point(link, off))
+            Hm = sm.point_hessian(link, sm.point(link, off))
+            np.testing.assert_allclose(T[:, j], ((Hp - Hm) / (2 * h))[:, :3, :], atol=1e-8)
+        assert np.all(T[link:] == 0) and np.all(T[:, link:] == 0) and np.all(T[..., link:] == 0)

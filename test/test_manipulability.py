@@ -166,3 +166,26 @@ def test_det_and_solve_matches_lapack():
         np.testing.assert_allclose(Y, np.linalg.solve(M, B), rtol=1e-9, atol=1e-12)
     d, Y = det_and_solve(np.zeros((3, 3)), np.ones((3, 2)))
     assert d == 0.0 and Y is None
+
+
+def test_exact_w_b_hessian_matches_central_differences_of_the_gradient(thesis_task):
+    rng = np.random.default_rng(23)
+    for q in _random_nonsingular(thesis_task, rng, 10, need_r=False):
+        w, g, H = thesis_task.w_b_hessian(q)
+        w1, g1 = thesis_task.w_b_and_gradient(q)
+        assert w == pytest.approx(w1, rel=1e-12)
+        np.testing.assert_allclose(g, g1, rtol=1e-10, atol=1e-9 * w1)
+        h = 1e-5
+        fd = np.array([(thesis_task.w_b_and_gradient(q + h * e)[1] - thesis_task.w_b_and_gradient(q - h * e)[1])
+                       / (2 * h) for e in np.eye(7)]).T
+        scale = np.abs(fd).max()
+        np.testing.assert_allclose(H, fd, atol=1e-5 * scale)
+        np.testing.assert_allclose(H, H.T, atol=1e-7 * scale)    # four terms cancel: round-off
+        assert np.all(H[4:] == 0) and np.all(H[:, 4:] == 0)    # w_b: theta_1..b only
+
+
+def test_exact_w_b_hessian_needs_position_only_tracking(kin):
+    c = HolonomicConstraint(4, [0.05, 0, 0], [[1, 0, 0, 0, 0, 0]])
+    task = TrackingTask(kin, ConstraintSet([c]), selection="pose")
+    with pytest.raises(ValueError, match="selection: position"):
+        task.w_b_hessian(np.zeros(7))

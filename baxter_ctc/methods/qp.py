@@ -11,8 +11,10 @@ semidefinite part (eigenvalues clipped at zero) and add the damping lambda ||u||
 is strictly convex and its solution unique. With both alphas zero (the preliminary experiment)
 the objective is lambda ||u||^2 / 2: the minimum-norm command.
 
-Gradients are exact; H is the central difference of the exact gradient (step 1e-5), or, with
-``derivatives: thesis``, both come from finite differences of w with delta = 0.01 (3.25)-(3.26).
+Gradients are exact, and so is w_b's Hessian with position-only tracking (closed-form second
+derivatives of the Jacobian); w_r's Hessian is the central difference of its exact gradient (step
+1e-5). With ``derivatives: thesis`` all come from finite differences of w with delta = 0.01
+(3.25)-(3.26).
 OSQP is set up once and warm-started (:class:`.dense_qp.DenseQP`).
 """
 
@@ -37,8 +39,9 @@ class QPParams(MethodParams):
     alpha_r: float = setting(0.0, doc="alpha_r, weight of w_r", lo=0.0, live=True)
     damping: float = setting(1.0, doc="lambda, weight of ||u||^2/2 that makes the QP strictly convex",
                              lo=0.0, lo_open=True, live=True)
-    derivatives: str = setting("exact", doc="exact gradients + central-difference Hessian, thesis "
-                               "finite differences (delta 0.01), or exact gradient with no Hessian",
+    derivatives: str = setting("exact", doc="exact gradients and w_b Hessian (w_r's: central differences "
+                               "of its gradient), thesis finite differences (delta 0.01), or exact "
+                               "gradient with no Hessian",
                                choices=("exact", "thesis", "gradient_only"))
     delta: float = setting(0.01, doc="delta of the thesis' finite differences", unit="rad", lo=1e-8, hi=0.5)
     eps: float = setting(1e-8, doc="OSQP absolute and relative tolerance", lo=1e-12, hi=1e-2)
@@ -96,12 +99,15 @@ class QuadraticProgramming(TrackingMethod):
         g = self._objective_gradient(ts)
         if p.derivatives == "gradient_only":
             return g, np.zeros((n, n))
-        # Central differences of the exact gradients. w_b depends on theta_1..b only, so its part
-        # needs the first b columns and only F_b's kinematics, all 2b configurations in one batch;
+        # w_b's Hessian is closed form for position-only tracking; otherwise, and for w_r, central
+        # differences of the exact gradients. w_b depends on theta_1..b only, so its differences
+        # need the first b columns and only F_b's kinematics, all 2b configurations in one batch;
         # w_r needs every column.
         h = 1e-5
         H = np.zeros((n, n))
-        if p.alpha_b:
+        if p.alpha_b and self.task.selection == "position":
+            H += p.alpha_b * self.task.w_b_hessian(ts.kin)[2]
+        elif p.alpha_b:
             b = self.task.b
             steps = h * E[:b]
             _, grads = self.task.w_b_and_gradient(np.concatenate((q + steps, q - steps)))
