@@ -15,6 +15,16 @@ def _random_q(kin, rng):
     return rng.uniform(kin.limits.lower, kin.limits.upper)
 
 
+def _central_differences(kin, q, quantity, h=1e-6):
+    """[d quantity(state(q)) / d theta_i for i = 1..7] by central differences."""
+    out = []
+    for i in range(7):
+        e = np.zeros(7)
+        e[i] = h
+        out.append((quantity(kin.state(q + e)) - quantity(kin.state(q - e))) / (2 * h))
+    return out
+
+
 def test_point_jacobian_matches_finite_differences(kin):
     rng = np.random.default_rng(1)
     for link, off in [(7, None), (4, np.array([0.05, 0, 0])), (2, np.array([0.1, -0.02, 0.03]))]:
@@ -42,14 +52,9 @@ def test_point_hessian_matches_finite_differences(kin):
         st = kin.state(q)
         p = st.point(link, off)
         H = st.point_hessian(link, p)
-        h = 1e-6
+        fd = _central_differences(kin, q, lambda s: s.point_jacobian(link, s.point(link, off)))
         for i in range(7):
-            e = np.zeros(7)
-            e[i] = h
-            sp, sm = kin.state(q + e), kin.state(q - e)
-            Jp = sp.point_jacobian(link, sp.point(link, off))
-            Jm = sm.point_jacobian(link, sm.point(link, off))
-            np.testing.assert_allclose(H[i], (Jp - Jm) / (2 * h), atol=1e-7)
+            np.testing.assert_allclose(H[i], fd[i], atol=1e-7)
 
 
 def test_body_jacobian_equals_adjoint_of_link_body_jacobian(kin):
@@ -112,12 +117,7 @@ def test_jacobian_second_derivative_matches_finite_differences_of_the_hessian(ki
         st = kin.state(q)
         T = st.point_jacobian_second_derivative(link, st.point(link, off))
         np.testing.assert_allclose(T, T.transpose(1, 0, 2, 3), atol=1e-15)   # mixed partials commute
-        h = 1e-6
+        fd = _central_differences(kin, q, lambda s: s.point_hessian(link, s.point(link, off)))
         for j in range(7):
-            e = np.zeros(7)
-            e[j] = h
-            sp, sm = kin.state(q + e), kin.state(q - e)
-            Hp = sp.point_hessian(link, sp.point(link, off))
-            Hm = sm.point_hessian(link, sm.point(link, off))
-            np.testing.assert_allclose(T[:, j], ((Hp - Hm) / (2 * h))[:, :3, :], atol=1e-8)
+            np.testing.assert_allclose(T[:, j], fd[j][:, :3, :], atol=1e-8)
         assert np.all(T[link:] == 0) and np.all(T[:, link:] == 0) and np.all(T[..., link:] == 0)
