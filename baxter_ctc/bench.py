@@ -71,6 +71,7 @@ class BenchSettings:
     peer: bool = True
     peer_duration: float = 10.0      # s of the side-by-side at 2 ms (item 3)
     peer_solvers: tuple[str, ...] = ("daqp", "osqp")
+    peer_tuned: bool = True          # also our methods with gains for the peer's T (tuned_overrides)
     ros: bool = True
 
     @classmethod
@@ -316,14 +317,24 @@ class Stepper(Protocol):
         """(u for [t, t + T), solve time in s, whether a fallback was used)."""
 
 
+#: Our methods with feedback tuned for the peer's period instead of the thesis' gains (names get
+#: a "*"): K_p and k_1 = 0.5 / T (the error halves each period; 250 1/s at 2 ms) and SQP dead-beat
+#: (settle_time 0), as Pink's FrameTask with gain 1 is. The thesis' gains were chosen for
+#: T = 50 ms and 12 ms; at 2 ms they leave a lag of about p_d'' T / (2 K_p).
+def tuned_overrides(method: str, T: float) -> list[str]:
+    k = 0.5 / T
+    return {"kc": [f"methods.kc.K_p=[{k:g},{k:g},{k:g}]"], "qp": [f"methods.qp.k_1={k:g}"],
+            "sqp": ["methods.sqp.settle_time=0"]}[method]
+
+
 class OursStepper:
     """Our Controller (KC, QP or SQP) behind the :class:`Stepper` interface."""
 
-    def __init__(self, cfg: ExperimentConfig, method: str):
+    def __init__(self, cfg: ExperimentConfig, method: str, name: str | None = None):
         from .controller import Controller
 
         self.ctrl = Controller(cfg, method)
-        self.name = method
+        self.name = name or method
         self.T = self.ctrl.T
 
     def start(self, q0: np.ndarray, duration: float) -> np.ndarray:
@@ -648,6 +659,9 @@ def bench_peer(s: BenchSettings, T: float = FAST_T,
     peers = [PinkPeer(_cfg(), T, solver=solver) for solver in s.peer_solvers]
     runs = [LockstepRun(_cfg(), p, s.peer_duration) for p in peers]
     runs += [LockstepRun(_cfg(m, T), OursStepper(_cfg(m, T), m), s.peer_duration) for m in s.methods]
+    if s.peer_tuned:
+        runs += [LockstepRun(_cfg(m, T), OursStepper(_cfg(m, T, tuned_overrides(m, T)), m, f"{m}*"),
+                             s.peer_duration) for m in s.methods]
     p0_gap = max(float(np.max(np.abs(r.p0 - runs[0].p0))) for r in runs)
     run_interleaved(runs)
     results = [r.result() for r in runs]
@@ -675,6 +689,7 @@ def bench_peer(s: BenchSettings, T: float = FAST_T,
         "setup": setup,
         "runs": results,
         "ratios_ours_over_pink": ratios,
+        "tuned": {m: tuned_overrides(m, T) for m in s.methods} if s.peer_tuned else {},
         "timing_note": ("step_time: joint angles in to command out (ours: Controller.step incl. "
                         "task evaluation; Pink: Configuration.update + solve_ik). solve_time: ours "
                         "the method's solve(); Pink solve_ik (its task Jacobians, QP build, solve)."),
@@ -814,6 +829,9 @@ def format_table(result: dict[str, Any]) -> str:
                              f"{_num(r['rms_error'], 1e3, '{:9.5f}')}  "
                              f"{_num(r['constraint_rms_velocity_error'], 1e3, '{:14.5f}')}  "
                              f"{r['W_r']:6.4f}  {r['fallbacks']}")
+            if peer.get("tuned"):
+                lines.append("   *: gains for T = {:g} ms instead of the thesis' ({})".format(
+                    peer["T"] * 1e3, "; ".join(", ".join(v) for v in peer["tuned"].values())))
             lines.append("   ours/Pink         step med   p99   max | solve med   p99   max | RMS e  max e  RMS A.qd    W_r")
             for pink_name, by_method in peer["ratios_ours_over_pink"].items():
                 for name, r in by_method.items():

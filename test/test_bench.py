@@ -68,7 +68,8 @@ def test_peer_side_by_side(result: dict) -> None:
     peer = result["peer"]
     assert peer["available"], peer.get("reason")
     names = [r["name"] for r in peer["runs"]]
-    assert names == ["pink-daqp", "kc"]
+    assert names == ["pink-daqp", "kc", "kc*"]
+    assert peer["tuned"] == {"kc": ["methods.kc.K_p=[250,250,250]"]}
     for r in peer["runs"]:
         assert "error" not in r, r.get("error")
         _positive_stats(r["step_time"])
@@ -84,6 +85,8 @@ def test_peer_side_by_side(result: dict) -> None:
     ratios = peer["ratios_ours_over_pink"]["pink-daqp"]["kc"]
     for k in ("step_time_median", "solve_time_p99", "rms_error", "constraint_rms_velocity_error", "W_r"):
         _positive(ratios[k])
+    # K_p = 0.5 / T instead of the thesis' 2.5-3.75 1/s: the lag p_d'' T / (2 K_p) shrinks
+    assert peer["runs"][2]["rms_error"] < 0.2 * ours["rms_error"]
 
 
 def test_ros_hook_and_table(result: dict, monkeypatch: pytest.MonkeyPatch) -> None:
