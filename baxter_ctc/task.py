@@ -36,6 +36,10 @@ class TaskState:
     grad_w_r: np.ndarray | None = None
     dJ_e: np.ndarray | None = None   # (n, rows, n)
     dA: np.ndarray | None = None     # (n, m, n)
+    #: point Jacobians (K, 6, n) and Hessians (K, n, 6, n) of F_e, F_b's origin and each F_c, in
+    #: that order (:meth:`KinematicState.point_derivatives`), for callers that need more of them
+    points_J: np.ndarray | None = None
+    points_H: np.ndarray | None = None
 
 
 class TrackingTask:
@@ -77,13 +81,13 @@ class TrackingTask:
         if not gradients:
             A = self.constraints.jacobian(st, J[2:])
             return TaskState(st.q, st, p_e, R_e, Je, A, manipulability(Jb),
-                             constrained_manipulability(Je, A))
+                             constrained_manipulability(Je, A), points_J=J)
         He = H[0][:, rows, :]
         Hb = H[1][:, rows, :b]
         A, dA = self.constraints.jacobian_and_derivative(st, J[2:], H[2:])
         w_b, g_b = manipulability_and_gradient(Jb, Hb)
         w_r, g_r = constrained_manipulability_and_gradient(Je, He, A, dA)
-        return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA)
+        return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA, J, H)
 
     def w_b_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         """w_b and its exact gradient alone: F_b's Jacobian and Hessian, nothing about F_e or A.
@@ -96,16 +100,23 @@ class TrackingTask:
         J = st.point_jacobian(b, ob)
         return manipulability_and_gradient(J[..., self.rows, :b], st.point_hessian(b, ob, J)[..., self.rows, :b])
 
-    def w_b_hessian(self, q_or_state: np.ndarray | KinematicState) -> tuple[float, np.ndarray, np.ndarray]:
+    def w_b_hessian(self, q_or_state: np.ndarray | KinematicState | TaskState
+                    ) -> tuple[float, np.ndarray, np.ndarray]:
         """w_b, its gradient and its exact Hessian (position-only selection, where the kinematic
-        second derivatives are closed form; see :meth:`KinematicState.point_jacobian_second_derivative`)."""
+        second derivatives are closed form; see :meth:`KinematicState.point_jacobian_second_derivative`).
+        Given the TaskState of an evaluate with gradients, F_b's Jacobian and Hessian are reused."""
         if self.selection != "position":
             raise ValueError("the exact w_b Hessian needs selection: position")
-        st = q_or_state if isinstance(q_or_state, KinematicState) else self.kinematics.state(q_or_state)
         b = self.b
-        ob = st.o[b - 1]
-        J = st.point_jacobian(b, ob)
-        H = st.point_hessian(b, ob, J)
+        if isinstance(q_or_state, TaskState) and q_or_state.points_H is not None:
+            st, J, H = q_or_state.kin, q_or_state.points_J[1], q_or_state.points_H[1]
+            ob = st.o[b - 1]
+        else:
+            st = q_or_state.kin if isinstance(q_or_state, TaskState) else (
+                q_or_state if isinstance(q_or_state, KinematicState) else self.kinematics.state(q_or_state))
+            ob = st.o[b - 1]
+            J = st.point_jacobian(b, ob)
+            H = st.point_hessian(b, ob, J)
         T = st.point_jacobian_second_derivative(b, ob, J)
         return manipulability_hessian(J[:3, :b], H[:, :3, :b], T[:, :, :, :b])
 

@@ -172,6 +172,9 @@ def test_exact_w_b_hessian_matches_central_differences_of_the_gradient(thesis_ta
     rng = np.random.default_rng(23)
     for q in _random_nonsingular(thesis_task, rng, 10, need_r=False):
         w, g, H = thesis_task.w_b_hessian(q)
+        # from an evaluate's TaskState (its F_b Jacobian and Hessian reused): the same numbers
+        for a, b in zip(thesis_task.w_b_hessian(thesis_task.evaluate(q)), (w, g, H)):
+            np.testing.assert_array_equal(a, b)
         w1, g1 = thesis_task.w_b_and_gradient(q)
         assert w == pytest.approx(w1, rel=1e-12)
         np.testing.assert_allclose(g, g1, rtol=1e-10, atol=1e-9 * w1)

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 
 from ..constraints import null_space_basis
 from ..schema import setting
@@ -86,22 +87,22 @@ class KinematicControl(TrackingMethod):
         With K = [A; J_e] of full row rank, A^+ v_d + N_A J_r^+ (u_p - J_e A^+ v_d) is the
         minimum-norm solution of K u = [v_d; u_p], K^T (K K^T)^-1 [v_d; u_p], and N_A (I - J_r^+ J_r)
         N_A^T mu = (I - K^+ K) mu: the nested pseudo-inverses and the SVD of A collapse to a single
-        small solve. The Cholesky factor only tells whether K is well conditioned.
+        small solve; the Cholesky factor's diagonal tells whether K is well conditioned.
         """
         K = np.concatenate((A, Je)) if A.shape[0] else Je
-        G = K @ K.T
-        try:
-            L = np.linalg.cholesky(G)
-        except np.linalg.LinAlgError:
+        rhs = np.concatenate((v_d, u_p)) if A.shape[0] else u_p
+        B = rhs[:, None] if mu is None else np.column_stack((rhs, K @ mu))
+        # LAPACK's dposv: Cholesky factor and solve in one call (numpy's linalg wrappers cost
+        # several times the arithmetic on a 4 x 4); info > 0 means K K^T is not positive definite.
+        L, Y, info = _dposv(K @ K.T, B)
+        if info != 0:
             return None, np.zeros(self.n)
-        d = np.diagonal(L)
+        d = L.diagonal()
         if d.min() ** 2 < self.STACKED_RCOND * d.max() ** 2:
             return None, np.zeros(self.n)
-        rhs = np.concatenate((v_d, u_p)) if A.shape[0] else u_p
-        if mu is None:
-            return K.T @ np.linalg.solve(G, rhs), np.zeros(self.n)
-        Y = np.linalg.solve(G, np.column_stack((rhs, K @ mu)))
         KtY = K.T @ Y
+        if mu is None:
+            return KtY[:, 0], np.zeros(self.n)
         return KtY[:, 0], mu - KtY[:, 1]
 
     def nested_solution(self, Je: np.ndarray, A: np.ndarray, u_p: np.ndarray, v_d: np.ndarray,
@@ -127,7 +128,7 @@ class KinematicControl(TrackingMethod):
         """Meet the speed limits, giving way in the secondary (null-space) term first."""
         vmax = self.vmax
         u = u_task + u_null
-        if np.all(np.abs(u) <= vmax):
+        if (np.abs(u) <= vmax).all():
             return u, StepInfo(status="ok", iterations=1)
         if mode == "clip":   # the thesis: clip each joint, whatever that does to the task
             return np.clip(u, -vmax, vmax), StepInfo(status="velocity-clipped", iterations=1)

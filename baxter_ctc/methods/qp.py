@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dsyevd as _dsyevd
 
 from ..schema import setting
 from ..task import TaskState
@@ -51,7 +52,9 @@ class QPParams(MethodParams):
 def psd_part(H: np.ndarray) -> np.ndarray:
     """Nearest positive semidefinite matrix (Frobenius): clip negative eigenvalues."""
     Hs = 0.5 * (H + H.T)
-    vals, vecs = np.linalg.eigh(Hs)
+    vals, vecs, info = _dsyevd(Hs)      # LAPACK directly: half the time of np.linalg.eigh at 7 x 7
+    if info != 0:
+        vals, vecs = np.linalg.eigh(Hs)
     return (vecs * np.maximum(vals, 0.0)) @ vecs.T
 
 
@@ -106,7 +109,7 @@ class QuadraticProgramming(TrackingMethod):
         h = 1e-5
         H = np.zeros((n, n))
         if p.alpha_b and self.task.selection == "position":
-            H += p.alpha_b * self.task.w_b_hessian(ts.kin)[2]
+            H += p.alpha_b * self.task.w_b_hessian(ts)[2]
         elif p.alpha_b:
             b = self.task.b
             steps = h * E[:b]
