@@ -25,5 +25,6 @@ controller:
     auto_start: true              # false: wait for `ros2 service call /controller/start std_srvs/srv/Trigger`
     stale_timeout_periods: 3.0    # a joint state older than this many periods: zero velocity
     diagnostics_rate: 100.0       # Hz cap on desired/actual/error/manipulability/constraint topics; 0 = every step
+    realtime_priority: 50         # SCHED_FIFO 1..99 (needs CAP_SYS_NICE or an rtprio limit); 0 = off
     exit_on_finish: true          # exit 0 after the end of the trajectory (and the hold commands)
     use_sim_time: false

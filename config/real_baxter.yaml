@@ -24,4 +24,7 @@ controller:
     # 5 periods = 50 ms without a fresh joint state -> zero velocity (the robot itself holds
     # after 0.2 s without commands).
     stale_timeout_periods: 5.0
+    # Timer wake-ups under SCHED_FIFO: on a busy PC a normal-priority timer loses periods.
+    # Needs CAP_SYS_NICE or an rtprio limit for the user (a warning, and normal scheduling, otherwise).
+    realtime_priority: 50
     exit_on_finish: true

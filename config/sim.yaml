@@ -11,6 +11,8 @@ sim:
     publish_rate: 500.0           # Hz (realtime)
     control_period: 0.05          # s of sim time per command (lockstep); a whole number of timesteps
     command_timeout: 0.2          # s (sim time): older commands hold the arm, as on the robot
+    realtime_priority: 40         # SCHED_FIFO 1..99, below the controller's 50 (needs CAP_SYS_NICE
+                                  # or an rtprio limit); 0 = off
     # default: /joint_states (the 7 right-arm joints) and std_msgs/Float64MultiArray on
     #   /velocity_controller/commands (ros2_control's velocity controller).
     # baxter: the real robot's interface: /robot/joint_states (head, both arms, grippers, in a

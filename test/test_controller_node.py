@@ -53,6 +53,7 @@ def test_invalid_parameters_exit_non_zero_naming_them(ros_env: Dict[str, str], t
         'methods.kc.Kp': ({'methods.kc.Kp': 1.0}, None),                       # a typo
         'trajectory': ({'trajectory': '{type: spiral_of_doom}'}, None),
         'rate': ({'rate': 20000.0}, None),
+        'realtime_priority': ({'realtime_priority': -3}, None),
         'joint_names': ({'joint_names': ['right_s0', 'right_s1']}, None),
         'command_format': ({'command_format': 'baxter'},
                            'command_format baxter needs baxter_core_msgs (not installed)'),

@@ -160,6 +160,7 @@ def test_bad_parameters_exit_with_one_line_naming_them(ros_env: Dict[str, str], 
         'mode': {'mode': 'fast'},
         'control_period': {'mode': 'lockstep', 'control_period': 0.0015},
         'kv': {'kv': [100.0, 100.0, 100.0, 100.0, 100.0, 100.0, -1.0]},
+        'realtime_priority': {'realtime_priority': 120},
     }
     procs = {name: start('sim', params, ros_env, tmp_path / name) for name, params in cases.items()}
     for name, proc in procs.items():

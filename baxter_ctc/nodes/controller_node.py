@@ -81,9 +81,9 @@ from ..config import (ConstraintSection, ExperimentConfig, experiment_from_dict,
                       load_experiment, unflatten)
 from ..controller import ControlOutput, Controller
 from ..schema import ConfigError, FieldInfo, describe, to_dict
-from .common import (COMMAND_FORMATS, LATCHED_QOS, RELIABLE_QOS, CommandCodec, ParameterError,
-                     Throttle, as_bool, as_float, as_names, as_str, as_topic, declare, guarded,
-                     one_line, run_node)
+from .common import (COMMAND_FORMATS, LATCHED_QOS, REALTIME_PRIORITY_DOC, RELIABLE_QOS, CommandCodec,
+                     ParameterError, Throttle, apply_realtime_priority, as_bool, as_float, as_names,
+                     as_priority, as_str, as_topic, declare, guarded, one_line, run_node)
 
 NODE_NAME = 'controller'
 TRIGGERS = ('timer', 'joint_state')
@@ -141,6 +141,7 @@ class ControllerNode(Node):
         self._setup_ros()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
+        apply_realtime_priority(self, self.realtime_priority)  # after the DDS threads exist
         self.get_logger().info(
             f'{self.cfg.experiment.name}/{self.method}: T = {self.T:g} s ({1.0 / self.T:g} Hz, '
             f'{self.trigger} trigger), {self.duration:g} s; joint states on {self.joint_states_topic}, '
@@ -235,6 +236,7 @@ class ControllerNode(Node):
         duration = d(self, 'duration', 0.0, "run length (s); 0 = the experiment's duration")
         trigger = d(self, 'trigger', 'timer', 'timer (fixed rate on the ROS clock) or joint_state '
                     '(lockstep: one command per new joint state)')
+        rt_priority = d(self, 'realtime_priority', 0, REALTIME_PRIORITY_DOC)
         diag_rate = d(self, 'diagnostics_rate', 100.0, 'desired/actual position, tracking error, '
                       'manipulability and constraint topics at most this often (Hz; every k-th step); '
                       '0 = every step. ~/command and ~/solve go every step (the bag metrics read them)')
@@ -249,6 +251,7 @@ class ControllerNode(Node):
         self.run_duration = as_float('duration', duration, lo=0.0)
         self.trigger = as_str('trigger', trigger, TRIGGERS)
         self.diagnostics_rate = as_float('diagnostics_rate', diag_rate, lo=0.0)
+        self.realtime_priority = as_priority('realtime_priority', rt_priority)
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
 
     def _check_unknown_overrides(self) -> None:

@@ -55,9 +55,9 @@ from ..config import THESIS_Q0, SimSection
 from ..model import DEFAULT_ARMATURE, DEFAULT_KV
 from ..schema import ConfigError, build
 from ..sim import BaxterSim, CommandError, SimSettings
-from .common import (COMMAND_FORMATS, RELIABLE_QOS, CommandCodec, ParameterError, Throttle,
-                     as_bool, as_float, as_floats, as_str, as_topic, declare, guarded, one_line,
-                     run_node)
+from .common import (COMMAND_FORMATS, REALTIME_PRIORITY_DOC, RELIABLE_QOS, CommandCodec, ParameterError,
+                     Throttle, apply_realtime_priority, as_bool, as_float, as_floats, as_priority,
+                     as_str, as_topic, declare, guarded, one_line, run_node)
 
 NODE_NAME = 'sim'
 MODES = ('realtime', 'lockstep')
@@ -151,6 +151,7 @@ class SimNode(Node):
         self._viewer = self._open_viewer() if self.viewer else None
         if self._viewer is not None:
             self._viewer_timer = self.create_timer(VIEWER_PERIOD_S, guarded(self, self._sync_viewer), clock=steady)
+        apply_realtime_priority(self, self.realtime_priority)  # after the DDS threads exist
         self._publish_state()
         rate = (f'{1.0 / (self._publish_every * self.dt):g} Hz' if self.mode == 'realtime'
                 else f'one state per command, {self._lockstep_steps * self.dt:g} s each')
@@ -179,6 +180,7 @@ class SimNode(Node):
         js_topic = d(self, 'joint_states_topic', '', "joint-state topic; '' for the profile's")
         cmd_topic = d(self, 'command_topic', '', "command topic; '' for the profile's")
         viewer = d(self, 'viewer', False, 'open the MuJoCo viewer (needs a display)')
+        rt_priority = d(self, 'realtime_priority', 0, REALTIME_PRIORITY_DOC)
         republish = d(self, 'lockstep_republish_period', 1.0,
                       'lockstep: republish the waiting state this often (s, wall)')
 
@@ -193,6 +195,7 @@ class SimNode(Node):
         self.command_timeout = as_float('command_timeout', timeout, lo=0.0, lo_open=True)
         self.viewer = as_bool('viewer', viewer)
         self.republish_period = as_float('lockstep_republish_period', republish, lo=0.0, lo_open=True)
+        self.realtime_priority = as_priority('realtime_priority', rt_priority)
         urdf = as_str('urdf', urdf).strip()
         if urdf and not os.path.isfile(urdf):
             raise ParameterError('urdf', f'no file {urdf!r}')

@@ -1,0 +1,60 @@
+"""baxter_ctc.nodes.common: the scheduling helper of the sim and controller nodes."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from baxter_ctc.nodes.common import ParameterError, as_priority, set_realtime_priority
+
+
+def test_priority_parameter_range():
+    assert as_priority("realtime_priority", 0) == 0 and as_priority("realtime_priority", 99) == 99
+    for bad in (100, -1, 2.5, True, "50"):
+        with pytest.raises(ParameterError, match="realtime_priority"):
+            as_priority("realtime_priority", bad)
+
+
+def test_zero_priority_leaves_scheduling_alone(monkeypatch):
+    def refuse(*_args):
+        raise AssertionError("sched_setscheduler must not be called for priority 0")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    assert set_realtime_priority(0) is None
+
+
+def test_refused_priority_says_why_in_one_line(monkeypatch):
+    def refuse(*_args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    why = set_realtime_priority(50)
+    assert why is not None and "not permitted" in why and "\n" not in why
+
+
+def test_granted_priority_covers_every_thread():
+    """In a child process (never this one): SCHED_FIFO for all threads, existing and new, or, where
+    the machine refuses it, the one-line reason."""
+    code = (
+        "import os, threading\n"
+        "from baxter_ctc.nodes.common import set_realtime_priority\n"
+        "ev = threading.Event()\n"
+        "t = threading.Thread(target=ev.wait); t.start()\n"
+        "why = set_realtime_priority(7)\n"
+        "late = []\n"
+        "t2 = threading.Thread(target=lambda: late.append(os.sched_getscheduler(0))); t2.start(); t2.join()\n"
+        "tids = [int(x) for x in os.listdir('/proc/self/task')]\n"
+        "pols = {os.sched_getscheduler(x) for x in tids}\n"
+        "prios = {os.sched_getparam(x).sched_priority for x in tids}\n"
+        "ev.set(); t.join()\n"
+        "print(why); print(len(tids), pols == {os.SCHED_FIFO}, prios == {7}, late == [os.SCHED_FIFO])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    why, figures = out.stdout.strip().splitlines()
+    if why == "None":
+        n, all_fifo, all_prio, late_fifo = figures.split()
+        assert int(n) >= 2 and all_fifo == "True" and all_prio == "True" and late_fifo == "True", figures
+    else:
+        assert "normal scheduling" in why, why
