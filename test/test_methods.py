@@ -141,3 +141,29 @@ def test_kc_hands_a_singular_stack_to_the_nested_pseudo_inverses():
     assert u_task is None
     u, _ = kc.nested_solution(Je, A, np.array([0.1, 0.2, 0.2]), np.zeros(1), None)
     assert np.all(np.isfinite(u)) and np.max(np.abs(u)) < 1.0
+
+
+def test_dense_qp_kkt_first_matches_osqp_and_hands_active_bounds_to_it():
+    """The equality-constrained KKT solve is taken only when its minimiser is within the bounds,
+    where it is the QP's solution: OSQP (polished) agrees; an active bound goes to OSQP."""
+    from baxter_ctc.methods.dense_qp import KKT_STATUS, DenseQP
+
+    rng = np.random.default_rng(7)
+    fast, ref = DenseQP(1e-10), DenseQP(1e-10, kkt_first=False)
+    statuses = set()
+    for _ in range(100):
+        X = rng.normal(size=(7, 7))
+        P, c = X @ X.T + np.eye(7), rng.normal(size=7)
+        M, b = rng.normal(size=(4, 7)), rng.normal(size=4) * 0.3
+        hi = np.full(7, rng.uniform(0.2, 3.0))
+        x, status, _ = fast.solve(P, c, M, b, b, -hi, hi)
+        y, _, _ = ref.solve(P, c, M, b, b, -hi, hi)
+        statuses.add(status)
+        if y is None:       # bounds and equalities incompatible: neither path invents a solution
+            assert x is None
+            continue
+        np.testing.assert_allclose(x, y, atol=1e-8)
+        np.testing.assert_allclose(M @ x, b, atol=1e-8)
+        assert np.all(np.abs(x) <= hi + 1e-8)
+    assert KKT_STATUS in statuses and len(statuses) > 1          # both paths were exercised
+    assert fast.kkt_solves > 0 and fast.osqp_solves > 0 and ref.kkt_solves == 0

@@ -1,5 +1,8 @@
 """A small dense QP on OSQP, set up once and updated in place: what QP and SQP's ``osqp`` solver share.
 
+Most periods no bound is active, and the equality-constrained minimiser, one KKT solve, is the
+answer; OSQP runs when it is not (see :meth:`DenseQP.solve`).
+
 min 1/2 x^T P x + c^T x  s.t.  l_eq <= M x <= u_eq,  lo <= x <= hi
 
 OSQP wants sparse matrices; here every matrix is dense (7 joints), so the patterns are built
@@ -11,15 +14,40 @@ from __future__ import annotations
 
 import numpy as np
 import osqp
+from scipy.linalg.lapack import dposv as _dposv
 import scipy.sparse as sp
 
 _OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
+KKT_STATUS = "solved (KKT)"
+
+
+def equality_qp(P: np.ndarray, c: np.ndarray, M: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """argmin 1/2 x^T P x + c^T x s.t. M x = b, for P positive definite and M of full, well
+    conditioned row rank (None otherwise): x = P^-1 (M^T y - c) with (M P^-1 M^T) y = b + M P^-1 c, two Cholesky
+    solves through LAPACK directly."""
+    _, Z, info = _dposv(P, np.column_stack((c, M.T)))       # [P^-1 c, P^-1 M^T]
+    if info != 0:
+        return None
+    Pc, PMt = Z[:, 0], Z[:, 1:]
+    if M.shape[0] == 0:
+        return -Pc
+    L, y, info = _dposv(M @ PMt, b + M @ Pc)
+    d = L.diagonal()
+    if info != 0 or d.min() ** 2 < 1e-12 * d.max() ** 2:     # M (nearly) loses row rank
+        return None
+    x = PMt @ y - Pc
+    return x if np.isfinite(x).all() else None
+
+
 class DenseQP:
-    def __init__(self, eps: float = 1e-8, max_iter: int = 4000):
+    def __init__(self, eps: float = 1e-8, max_iter: int = 4000, kkt_first: bool = True):
         self.eps = eps
         self.max_iter = max_iter
+        self.kkt_first = kkt_first
+        self.kkt_solves = 0
+        self.osqp_solves = 0
         self._solver: osqp.OSQP | None = None
         self._shape: tuple[int, int] | None = None
 
@@ -49,7 +77,17 @@ class DenseQP:
 
     def solve(self, P: np.ndarray, c: np.ndarray, M: np.ndarray, l_eq: np.ndarray, u_eq: np.ndarray,
               lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray | None, str, int]:
-        """(x or None if OSQP did not solve it, status, iterations)."""
+        """(x or None if OSQP did not solve it, status, iterations).
+
+        Equalities first: when the minimiser of the equality-constrained problem already lies
+        within the bounds it is the QP's solution (the problem is convex), found by one KKT solve
+        ("solved (KKT)", 0 iterations); only when a bound is active does OSQP run."""
+        if self.kkt_first and np.array_equal(l_eq, u_eq):
+            x = equality_qp(P, c, M, l_eq)
+            if x is not None and (x >= lo).all() and (x <= hi).all():
+                self.kkt_solves += 1
+                return x, KKT_STATUS, 0
+        self.osqp_solves += 1
         l = np.concatenate((l_eq, lo))
         u = np.concatenate((u_eq, hi))
         if self._solver is None or self._shape != M.shape:

@@ -15,7 +15,8 @@ Gradients are exact, and so is w_b's Hessian with position-only tracking (closed
 derivatives of the Jacobian); w_r's Hessian is the central difference of its exact gradient (step
 1e-5). With ``derivatives: thesis`` all come from finite differences of w with delta = 0.01
 (3.25)-(3.26).
-OSQP is set up once and warm-started (:class:`.dense_qp.DenseQP`).
+OSQP is set up once and warm-started (:class:`.dense_qp.DenseQP`), and runs only when a bound is
+active: otherwise the equality-constrained minimiser, one KKT solve, is already the solution.
 """
 
 from __future__ import annotations
