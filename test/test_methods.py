@@ -167,3 +167,13 @@ def test_dense_qp_kkt_first_matches_osqp_and_hands_active_bounds_to_it():
         assert np.all(np.abs(x) <= hi + 1e-8)
     assert KKT_STATUS in statuses and len(statuses) > 1          # both paths were exercised
     assert fast.kkt_solves > 0 and fast.osqp_solves > 0 and ref.kkt_solves == 0
+
+
+@pytest.mark.parametrize("method", ["qp", "sqp"])
+def test_kkt_first_changes_no_command(method):
+    """kkt_first is a shortcut, not a different method: OSQP on every step gives the same run."""
+    over = [f"methods.{method}.T=0.002"]
+    a = run_experiment(load_experiment("scleronomic", over), method, duration=0.5)
+    b = run_experiment(load_experiment("scleronomic", over + [f"methods.{method}.kkt_first=false"]), method,
+                       duration=0.5)
+    np.testing.assert_allclose(a.series.u, b.series.u, atol=1e-9)

@@ -48,6 +48,8 @@ class QPParams(MethodParams):
     delta: float = setting(0.01, doc="delta of the thesis' finite differences", unit="rad", lo=1e-8, hi=0.5)
     eps: float = setting(1e-8, doc="OSQP absolute and relative tolerance", lo=1e-12, hi=1e-2)
     max_iter: int = setting(4000, doc="OSQP iteration limit", lo=10)
+    kkt_first: bool = setting(True, doc="try the equality-constrained minimiser (one KKT solve) first; "
+                              "OSQP runs when a bound is active. false: OSQP every step")
 
 
 def psd_part(H: np.ndarray) -> np.ndarray:
@@ -133,6 +135,6 @@ class QuadraticProgramming(TrackingMethod):
         b = np.concatenate((ref.p_d_dot + p.k_1 * (ref.p_d - ts.p_e), ref.v_d))
         lo_u, hi_u = self.velocity_bounds(q)
         if self._solver is None:
-            self._solver = DenseQP(p.eps, p.max_iter)
+            self._solver = DenseQP(p.eps, p.max_iter, kkt_first=p.kkt_first)
         u, status, iterations = self._solver.solve(P, -g, M, b, b, lo_u, hi_u)
         return u, StepInfo(status=status, iterations=iterations, fallback=u is None)

@@ -73,6 +73,8 @@ class SQPParams(MethodParams):
                           choices=("slsqp", "osqp"))
     step_tol: float = setting(1e-6, doc="osqp solver: stop when the largest joint displacement change "
                               "|du| T of an iteration is below this", unit="rad", lo=1e-14, hi=1e-2)
+    kkt_first: bool = setting(True, doc="osqp solver: try each step's equality-constrained minimiser "
+                              "(one KKT solve) first; OSQP runs when a bound is active")
     max_iter: int = setting(10, doc="SLSQP iteration limit per step; a feasible last iterate is still "
                             "used, which bounds the worst-case solve time", lo=1)
     ftol: float = setting(1e-10, doc="SLSQP stopping tolerance on the objective", lo=1e-16, hi=1e-2)
@@ -204,7 +206,7 @@ class SequentialQuadraticProgramming(TrackingMethod):
         lam = 1.0 if min_norm else max(p.damping, 1e-6)
         qp = getattr(self, "_dense_qp", None)
         if qp is None:
-            qp = self._dense_qp = DenseQP(eps=1e-10, max_iter=4000)
+            qp = self._dense_qp = DenseQP(eps=1e-10, max_iter=4000, kkt_first=p.kkt_first)
         if getattr(self, "_P_lam", None) != lam:
             self._P, self._P_lam = lam * np.eye(n), lam
         P = self._P
