@@ -750,9 +750,17 @@ def check_targets(result: dict[str, Any]) -> list[dict[str, Any]]:
     kc = _find(rows, "kc", "500 Hz")
     add("KC solve p99 at T = 2 ms", "<= 0.1 ms", kc["solve_time"]["p99"] if kc else None, 0.1e-3)
     for b in result.get("batch", []):
-        if "error" not in b and b["duration"] >= 40.0 - 1e-9:
+        # the target is the thesis' experiment (KC at its T); the 2 ms batch row is for information
+        if "error" not in b and b["duration"] >= 40.0 - 1e-9 and b["T"] > FAST_T:
             add(f"batch KC 40 s at T = {b['T'] * 1e3:g} ms", ">= 50x real time", b["real_time_factor"],
                 50.0, scale=1.0, unit="x", higher=True)
+    ros = result.get("ros") or {}
+    for r in ros.get("runs") or []:
+        if abs(r.get("rate_hz", 0.0) - 500.0) > 1e-9 or r.get("error"):
+            continue
+        add(f"ROS {r['method']} 500 Hz missed periods", "<= 0.5 %", r.get("missed_share"), 0.005,
+            scale=100.0, unit="%")
+        add(f"ROS {r['method']} 500 Hz jitter p99", "<= 0.5 ms", r.get("jitter_p99_ms"), 0.5, scale=1.0)
     peer = result.get("peer") or {}
     for pink_name, by_method in (peer.get("ratios_ours_over_pink") or {}).items():
         for name, r in by_method.items():

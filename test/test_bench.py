@@ -103,3 +103,15 @@ def test_cli_registered() -> None:
 
     args = build_parser().parse_args(["bench", "--quick", "--out", "x.json", "--methods", "kc,sqp"])
     assert args.func is bench.cmd_bench and args.quick and args.methods == "kc,sqp"
+
+
+def test_ros_targets_read_the_500_hz_rows_only() -> None:
+    ros = {"available": True, "runs": [
+        {"method": "sqp", "rate_hz": 500.0, "missed_share": 0.004, "jitter_p99_ms": 0.7},
+        {"method": "sqp", "rate_hz": 100.0, "missed_share": 0.5, "jitter_p99_ms": 9.0},
+        {"method": "kc", "rate_hz": 500.0, "error": "sim exited"}]}
+    rows = {t["figure"]: t for t in bench.check_targets({"methods": [], "ros": ros}) if t["figure"].startswith("ROS")}
+    assert set(rows) == {"ROS sqp 500 Hz missed periods", "ROS sqp 500 Hz jitter p99"}
+    assert rows["ROS sqp 500 Hz missed periods"]["met"] is True
+    assert rows["ROS sqp 500 Hz missed periods"]["measured"] == pytest.approx(0.4)
+    assert rows["ROS sqp 500 Hz jitter p99"]["met"] is False

@@ -13,6 +13,7 @@ Both nodes speak the same three velocity-command formats, so encoding (controlle
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -334,6 +335,10 @@ def run_node(name: str, factory: Callable[[], Any], args: Optional[List[str]] = 
             return EXIT_BAD_PARAMETER
         executor = make_executor()
         executor.add_node(node)
+        # Everything built so far (rclpy, MuJoCo, the model, the method) lives as long as the
+        # node: out of the collector's sight, a full collection in a callback costs less.
+        gc.collect()
+        gc.freeze()
         while not stop and not getattr(node, 'done', False) and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         closer = getattr(node, 'close', None)
