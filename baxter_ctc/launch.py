@@ -54,13 +54,15 @@ CONFIG_TOPIC = '/controller/config'
 STATUS_TOPIC = '/controller/status'
 READY_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 15.0
-#: SCHED_FIFO priorities of the controller and the sim in realtime runs; the controller's is the
-#: higher, so that its timer pre-empts the sim's physics ticks; the recorder keeps normal scheduling
-#: (it must never delay a control period). Refused without CAP_SYS_NICE, with a warning. Measured
-#: here at 500 Hz (quick bench, 2 runs each): none = 2-5 % of periods lost, jitter p99 1.1-1.9 ms;
-#: both at 50 = 0-2.2 % lost; controller 50 over sim 40 = 0 lost, jitter p99 0.31-0.43 ms.
+#: SCHED_FIFO priorities in realtime runs: the controller over the sim, so that its timer pre-empts
+#: the physics ticks, and the recorder below both (it must never delay a control period, but at
+#: normal priority the two FIFO nodes starve it). Refused without CAP_SYS_NICE, with a warning.
+#: Measured here at 500 Hz: none = 2-5 % of periods lost, jitter p99 1.1-1.9 ms; controller and sim
+#: both at 50 = 0-2.2 % lost; controller 50 over sim 40 = 0-0.3 % lost, jitter p99 0.31-0.56 ms,
+#: but the recorder's receipt of a command came up to 47 ms late (p99); recorder at 30: 5 ms.
 REALTIME_PRIORITY = 50
 SIM_REALTIME_PRIORITY = 40
+RECORDER_REALTIME_PRIORITY = 30
 
 
 class LaunchError(RuntimeError):
@@ -240,6 +242,7 @@ def node_parameters(plan: LaunchPlan, experiment_file: Path) -> Dict[str, Dict[s
         'bag_dir': str(plan.bag_dir),
         'topics': list(DEFAULT_TOPICS),
         'all_controller_diagnostics': True,
+        'realtime_priority': 0 if lockstep else RECORDER_REALTIME_PRIORITY,
         'use_sim_time': lockstep,
     }
     return {'sim': sim, 'controller': controller, 'recorder': recorder}

@@ -20,5 +20,8 @@ recorder:
     flush_period_s: 0.25
     # How often the ROS graph is polled for new topics.
     discovery_period_s: 0.2
+    # SCHED_FIFO 1..99, below the controller's 50 and the sim's 40 (needs CAP_SYS_NICE or an
+    # rtprio limit; a warning otherwise); 0 = normal scheduling.
+    realtime_priority: 30
     # true: log times are sim time from /clock (set it when the sim publishes /clock).
     use_sim_time: false

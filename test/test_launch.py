@@ -92,6 +92,11 @@ def test_realtime_kc_at_100_hz(ros_env: Dict[str, str], tmp_path: Path) -> None:
     for axis in 'xyz':
         assert m[axis]['rms'] <= 1e-3
     assert m['joint_limit_violations'] == 0 and m['nan_free']
+    # realtime runs ask for SCHED_FIFO: controller over sim over recorder (or say why not)
+    for node, priority in (('controller', 50), ('sim', 40), ('recorder', 30)):
+        log = (tmp_path / 'bag.launch' / f'{node}.stderr.log').read_text()
+        assert (f'SCHED_FIFO at priority {priority}' in log
+                or f'realtime_priority {priority}: not permitted' in log), (node, log[-2000:])
     lat = b['state_publish_to_command_receipt_ms']
     print(f"\nrealtime KC 100 Hz: commands {b['command_rate_hz']:.2f} Hz, period p99 "
           f"{b['command_period_ms']['p99']:.2f} ms; latency median {lat['median']:.2f} ms, "

@@ -444,6 +444,7 @@ def test_sigkill_loses_at_most_the_unflushed_tail(
     ('topics', 5),
     ('flush_period_s', -1.0),
     ('topics', ['joint_states']),
+    ('realtime_priority', 150),
 ])
 def test_bad_parameter_exits_nonzero_naming_it(tmp_path: Path, name: str, value: Any) -> None:
     bag_dir = tmp_path / 'never'

@@ -27,6 +27,7 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..sim import CommandError
+from .scheduling import set_realtime_priority
 
 COMMAND_FORMATS = ('float64_multi_array', 'joint_state', 'baxter')
 EXIT_BAD_PARAMETER = 2
@@ -224,37 +225,6 @@ def as_priority(name: str, value: Any) -> int:
     if not 0 <= int(value) <= 99:
         raise ParameterError(name, f'expected 0 (off) or 1..99, got {int(value)}')
     return int(value)
-
-
-def set_realtime_priority(priority: int) -> Optional[str]:
-    """Put every thread of this process (rclpy's executor, the DDS threads) under SCHED_FIFO at
-    ``priority``; threads made later inherit it. None on success, else why not, in one line.
-
-    Measured here (2 cores, sim + controller + recorder at 500 Hz, SQP): without it the
-    controller's timer was late often enough to lose 3-5 % of its periods (jitter p99 1.9 ms);
-    with the sim and the controller at priority 50 none were lost and the jitter p99 was 0.53 ms.
-    """
-    if priority <= 0:
-        return None
-    if not hasattr(os, 'sched_setscheduler'):
-        return 'this platform has no sched_setscheduler'
-    param = os.sched_param(priority)
-    try:
-        tids = [int(t) for t in os.listdir('/proc/self/task')]
-    except OSError:
-        tids = [0]
-    try:
-        for tid in tids:
-            try:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
-            except ProcessLookupError:   # a thread that ended meanwhile
-                pass
-    except PermissionError:
-        return ('not permitted (needs CAP_SYS_NICE or an rtprio limit, e.g. in '
-                '/etc/security/limits.conf); running with normal scheduling')
-    except OSError as exc:
-        return f'{one_line(exc)}; running with normal scheduling'
-    return None
 
 
 REALTIME_PRIORITY_DOC = ('SCHED_FIFO priority of all this node\'s threads, 1..99 (needs CAP_SYS_NICE '

@@ -50,6 +50,7 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from std_srvs.srv import Trigger
 
 from baxter_ctc import bag
+from baxter_ctc.nodes.scheduling import set_realtime_priority
 
 NODE_NAME = 'recorder'
 
@@ -195,6 +196,11 @@ class RecorderNode(Node):
         self.get_logger().info(
             f'recording into {self.writer.mcap_path} (compression {self.compression}); '
             f'topics: {wanted}')
+        why = set_realtime_priority(self.realtime_priority)   # after the DDS threads exist
+        if why is not None:
+            self.get_logger().warning(f'realtime_priority {self.realtime_priority}: {why}')
+        elif self.realtime_priority:
+            self.get_logger().info(f'running under SCHED_FIFO at priority {self.realtime_priority}')
 
     # -- parameters ------------------------------------------------------------------
     def _declare(self, name: str, default: Any, kind: int, description: str) -> Any:
@@ -241,6 +247,13 @@ class RecorderNode(Node):
         discovery_period = self._declare(
             'discovery_period_s', float(DEFAULT_DISCOVERY_PERIOD_S),
             ParameterType.PARAMETER_DOUBLE, 'how often the ROS graph is polled for topics')
+        priority = self._declare(
+            'realtime_priority', 0, ParameterType.PARAMETER_INTEGER,
+            'SCHED_FIFO priority of all the recorder\'s threads, 1..99, below the controller\'s and '
+            'the sim\'s (needs CAP_SYS_NICE or an rtprio limit; a warning otherwise); 0 = normal')
+        if not 0 <= priority <= 99:
+            raise ParameterError('realtime_priority', f'expected 0 (off) or 1..99, got {priority}')
+        self.realtime_priority = int(priority)
 
         if compression not in COMPRESSIONS:
             raise ParameterError('compression', f"expected one of {', '.join(COMPRESSIONS)}; "

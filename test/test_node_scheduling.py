@@ -1,4 +1,4 @@
-"""baxter_ctc.nodes.common: the scheduling helper of the sim and controller nodes."""
+"""baxter_ctc.nodes.common and .scheduling: the realtime-priority parameter and helper."""
 
 import os
 import subprocess
@@ -6,7 +6,8 @@ import sys
 
 import pytest
 
-from baxter_ctc.nodes.common import ParameterError, as_priority, set_realtime_priority
+from baxter_ctc.nodes.common import ParameterError, as_priority
+from baxter_ctc.nodes.scheduling import set_realtime_priority
 
 
 def test_priority_parameter_range():
@@ -38,7 +39,7 @@ def test_granted_priority_covers_every_thread():
     the machine refuses it, the one-line reason."""
     code = (
         "import os, threading\n"
-        "from baxter_ctc.nodes.common import set_realtime_priority\n"
+        "from baxter_ctc.nodes.scheduling import set_realtime_priority\n"
         "ev = threading.Event()\n"
         "t = threading.Thread(target=ev.wait); t.start()\n"
         "why = set_realtime_priority(7)\n"
