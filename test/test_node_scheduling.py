@@ -37,19 +37,27 @@ def test_refused_priority_says_why_in_one_line(monkeypatch):
 def test_granted_priority_covers_every_thread():
     """In a child process (never this one): SCHED_FIFO for all threads, existing and new, or, where
     the machine refuses it, the one-line reason."""
+    # A joined thread can linger in /proc/self/task for a moment: vanished ids are skipped, and
+    # the waiting thread is a daemon released in `finally`, so a failure never hangs the child.
     code = (
         "import os, threading\n"
         "from baxter_ctc.nodes.scheduling import set_realtime_priority\n"
         "ev = threading.Event()\n"
-        "t = threading.Thread(target=ev.wait); t.start()\n"
-        "why = set_realtime_priority(7)\n"
-        "late = []\n"
-        "t2 = threading.Thread(target=lambda: late.append(os.sched_getscheduler(0))); t2.start(); t2.join()\n"
-        "tids = [int(x) for x in os.listdir('/proc/self/task')]\n"
-        "pols = {os.sched_getscheduler(x) for x in tids}\n"
-        "prios = {os.sched_getparam(x).sched_priority for x in tids}\n"
-        "ev.set(); t.join()\n"
-        "print(why); print(len(tids), pols == {os.SCHED_FIFO}, prios == {7}, late == [os.SCHED_FIFO])\n"
+        "t = threading.Thread(target=ev.wait, daemon=True); t.start()\n"
+        "try:\n"
+        "    why = set_realtime_priority(7)\n"
+        "    late = []\n"
+        "    t2 = threading.Thread(target=lambda: late.append(os.sched_getscheduler(0))); t2.start(); t2.join()\n"
+        "    pols, prios, n = set(), set(), 0\n"
+        "    for x in (int(x) for x in os.listdir('/proc/self/task')):\n"
+        "        try:\n"
+        "            pol, prio = os.sched_getscheduler(x), os.sched_getparam(x).sched_priority\n"
+        "        except ProcessLookupError:\n"
+        "            continue\n"
+        "        pols.add(pol); prios.add(prio); n += 1\n"
+        "finally:\n"
+        "    ev.set()\n"
+        "print(why); print(n, pols == {os.SCHED_FIFO}, prios == {7}, late == [os.SCHED_FIFO])\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
