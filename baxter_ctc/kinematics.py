@@ -104,42 +104,36 @@ class AttachedFrame:
 
 
 class KinematicState:
-    """Everything kinematic at one configuration theta, computed once and shared by all queries.
-
-    A state may also hold a batch of configurations (leading axes before the joint axis, from
-    :meth:`Kinematics.states`); every query below then answers for the whole batch at once, which
-    is what finite differences over many perturbed theta need.
-    """
+    """Everything kinematic at one configuration theta, computed once and shared by all queries."""
 
     __slots__ = ("q", "n", "R", "o", "z", "_cache")
 
     def __init__(self, q: np.ndarray, R: np.ndarray, o: np.ndarray):
         self.q = q
-        self.n = q.shape[-1]
-        self.R = R            # (..., n, 3, 3) orientation of F_i in F0
-        self.o = o            # (..., n, 3) origin of F_i in F0
-        self.z = R[..., 2]    # (..., n, 3) joint axes (URDF axis 0 0 1)
+        self.n = q.shape[0]
+        self.R = R            # (n, 3, 3) orientation of F_i in F0
+        self.o = o            # (n, 3) origin of F_i in F0
+        self.z = R[:, :, 2]   # (n, 3) joint axes (URDF axis 0 0 1)
         self._cache: dict = {}
 
     # -- placements ---------------------------------------------------------------------------
     def pose(self, frame: AttachedFrame) -> tuple[np.ndarray, np.ndarray]:
         """(position, rotation) of an attached frame in F0."""
         k = frame.link - 1
-        Rk = self.R[..., k, :, :]
-        return self.o[..., k, :] + Rk @ frame.translation, Rk @ frame.rotation
+        Rk = self.R[k]
+        return self.o[k] + Rk @ frame.translation, Rk @ frame.rotation
 
     def point(self, link: int, offset: np.ndarray) -> np.ndarray:
         k = link - 1
-        return self.o[..., k, :] + self.R[..., k, :, :] @ offset
+        return self.o[k] + self.R[k] @ offset
 
     # -- Jacobians ----------------------------------------------------------------------------
     def point_jacobian(self, link: int, p: np.ndarray) -> np.ndarray:
         """6 x n world-aligned Jacobian of point p (in F0) fixed to F_link; zero past ``link``."""
-        J = np.zeros(self.q.shape[:-1] + (6, self.n))
+        J = np.zeros((6, self.n))
         k = link
-        z = self.z[..., :k, :]
-        J[..., :3, :k] = cross(z, p[..., None, :] - self.o[..., :k, :]).swapaxes(-1, -2)
-        J[..., 3:, :k] = z.swapaxes(-1, -2)
+        J[:3, :k] = cross(self.z[:k], p - self.o[:k]).T
+        J[3:, :k] = self.z[:k].T
         return J
 
     def point_hessian(self, link: int, p: np.ndarray, J: np.ndarray | None = None) -> np.ndarray:
@@ -152,12 +146,12 @@ class KinematicState:
             J = self.point_jacobian(link, p)
         n, k = self.n, link
         upper, _ = _masks(k)
-        v = J[..., :3, :k].swapaxes(-1, -2)                       # (..., k, 3)
-        C = cross(self.z[..., :k, None, :], v[..., None, :, :])   # C[a, b] = z_a x v_b, (..., k, k, 3)
-        lin = np.where(upper, C, C.swapaxes(-2, -3))
-        H = np.zeros(J.shape[:-2] + (n, 6, n))
-        H[..., :k, :3, :k] = lin.swapaxes(-1, -2)
-        H[..., :k, 3:, :k] = self._angular_hessian()[..., :k, :, :k]
+        v = J[:3, :k].T                           # (k, 3)
+        C = cross(self.z[:k, None, :], v[None, :, :])   # C[a, b] = z_a x v_b, (k, k, 3)
+        lin = np.where(upper, C, C.transpose(1, 0, 2))
+        H = np.zeros((n, 6, n))
+        H[:k, :3, :k] = lin.transpose(0, 2, 1)
+        H[:k, 3:, :k] = self._angular_hessian()[:k, :, :k]
         return H
 
     def point_jacobian_second_derivative(self, link: int, p: np.ndarray,
@@ -186,7 +180,7 @@ class KinematicState:
                           hessians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Jacobians (K, 6, n) and Hessians (K, n, 6, n) of K points at once, point k fixed to
         F_links[k]: the same numbers as :meth:`point_jacobian` and :meth:`point_hessian` point by
-        point, from a handful of numpy calls for all of them (one configuration, not a batch)."""
+        point, from a handful of numpy calls for all of them."""
         n = self.n
         cols = _column_masks(tuple(links), n)                       # (K, n, 1): j < link_k
         v = cross(self.z, points[:, None, :] - self.o) * cols       # (K, n, 3), v_kj = z_j x (p_k - o_j)
@@ -209,8 +203,8 @@ class KinematicState:
         A = self._cache.get("angular_hessian")
         if A is None:
             _, strict = _masks(self.n)
-            Z = cross(self.z[..., :, None, :], self.z[..., None, :, :])
-            A = np.where(strict, Z, 0.0).swapaxes(-1, -2)
+            Z = cross(self.z[:, None, :], self.z[None, :, :])
+            A = np.where(strict, Z, 0.0).transpose(0, 2, 1)
             self._cache["angular_hessian"] = A
         return A
 
@@ -245,12 +239,9 @@ class Kinematics:
         self._joint_ids = [self.model.getJointId(j) for j in joints]
         if list(self._joint_ids) != list(range(1, self.n + 1)):
             raise ValueError("the chain joints must be the URDF's movable joints in order")
-        for j in self._joint_ids:
+        for j in self._joint_ids:   # the Jacobians below take each joint axis as its frame's z
             if self.model.joints[j].shortname() != "JointModelRZ":
                 raise ValueError(f"joint {self.model.names[j]!r}: expected a revolute joint about its z axis")
-        # Joint placements in their parents, for the batched forward kinematics of states().
-        self._placement_R = np.array([self.model.jointPlacements[j].rotation for j in self._joint_ids])
-        self._placement_p = np.array([self.model.jointPlacements[j].translation for j in self._joint_ids])
         self.limits: JointLimits = read_limits(urdf_path, joints)
         self.end_effector = self.attached_frame(end_effector)
 
@@ -286,35 +277,6 @@ class Kinematics:
             R[i] = M.rotation
             o[i] = M.translation
         return KinematicState(q, R, o)
-
-    def states(self, qs: np.ndarray) -> KinematicState:
-        """Place the joint frames for a batch of configurations qs (..., n) at once.
-
-        The chain product F_i = F_(i-1) M_i Rz(theta_i) in numpy (F_0 = the model's root, as for
-        Pinocchio), vectorised over the batch: for
-        the 2b perturbed configurations of a finite-difference Hessian it costs about what one
-        call of :meth:`state` per configuration costs in Python overhead alone.
-        """
-        qs = np.asarray(qs, dtype=float)
-        if qs.shape[-1] != self.n:
-            raise ValueError(f"expected {self.n} joint angles per configuration, got shape {qs.shape}")
-        batch = qs.shape[:-1]
-        Rz = np.zeros(batch + (self.n, 3, 3))
-        c, s = np.cos(qs), np.sin(qs)
-        Rz[..., 0, 0] = Rz[..., 1, 1] = c
-        Rz[..., 1, 0] = s
-        Rz[..., 0, 1] = -s
-        Rz[..., 2, 2] = 1.0
-        X = self._placement_R @ Rz                         # M_i Rz(theta_i), every joint at once
-        R = np.empty(batch + (self.n, 3, 3))
-        o = np.empty(batch + (self.n, 3))
-        R[..., 0, :, :] = X[..., 0, :, :]
-        o[..., 0, :] = self._placement_p[0]
-        for i in range(1, self.n):
-            R_prev = R[..., i - 1, :, :]
-            R[..., i, :, :] = R_prev @ X[..., i, :, :]
-            o[..., i, :] = o[..., i - 1, :] + R_prev @ self._placement_p[i]
-        return KinematicState(qs, R, o)
 
     def end_effector_position(self, q: np.ndarray) -> np.ndarray:
         return self.state(q).pose(self.end_effector)[0]

@@ -37,11 +37,8 @@ def manipulability(J: np.ndarray) -> float:
 def manipulability_and_gradient(J: np.ndarray, dJ: np.ndarray) -> tuple[float, np.ndarray]:
     """w(J) and dw/dtheta given dJ/dtheta_i stacked as (n, rows, cols).
 
-    dw/dtheta_i = w tr(J^T M^-1 dJ_i), M = J J^T. J (..., rows, cols) and dJ (..., n, rows, cols)
-    may carry a batch of configurations in front; w and the gradient then do too.
+    dw/dtheta_i = w tr(J^T M^-1 dJ_i), M = J J^T.
     """
-    if J.ndim > 2:
-        return _batched_manipulability_and_gradient(J, dJ)
     n = dJ.shape[0]
     r, c = J.shape
     if r > c:
@@ -77,30 +74,6 @@ def manipulability_hessian(J: np.ndarray, dJ: np.ndarray, d2J: np.ndarray
     Y = G @ dJ.swapaxes(-1, -2) @ G
     H = flat @ (X - Y).reshape(n, r * c).T + d2J.reshape(n, n, r * c) @ G.ravel() + np.outer(gi, gi)
     return w, w * gi, w * H
-
-
-def _batched_manipulability_and_gradient(J: np.ndarray, dJ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    batch, (r, c), n = J.shape[:-2], J.shape[-2:], dJ.shape[-3]
-    if r > c:
-        return np.zeros(batch), np.zeros(batch + (n,))
-    M = J @ J.swapaxes(-1, -2)
-    if r == 3:                # cofactors, as in det_and_solve, for the whole batch
-        C = cross(M.take(_NEXT, -2), M.take(_PREV, -2))
-        d = (M[..., 0, :] * C[..., 0, :]).sum(-1)
-        adj = C.swapaxes(-1, -2)
-    else:
-        d = np.linalg.det(M)
-    w = np.sqrt(np.maximum(d, 0.0))
-    singular = w < SINGULAR_W
-    if singular.any():        # keep the solve defined; those gradients are reported as 0
-        M = np.where(singular[..., None, None], np.eye(r), M)
-        d = np.where(singular, 1.0, d)
-        w = np.where(singular, 0.0, w)
-        if r == 3:
-            adj = np.where(singular[..., None, None], np.eye(r), adj)
-    G = (adj @ J) / d[..., None, None] if r == 3 else np.linalg.solve(M, J)
-    g = (dJ.reshape(batch + (n, r * c)) @ G.reshape(batch + (r * c, 1)))[..., 0]
-    return w, w[..., None] * g
 
 
 def projector(A: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

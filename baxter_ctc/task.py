@@ -90,34 +90,24 @@ class TrackingTask:
         return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA, J, H)
 
     def w_b_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
-        """w_b and its exact gradient alone: F_b's Jacobian and Hessian, nothing about F_e or A.
-
-        q may be a batch (..., n) of configurations, answered in one vectorised pass."""
-        q = np.asarray(q, dtype=float)
-        st = self.kinematics.state(q) if q.ndim == 1 else self.kinematics.states(q)
+        """w_b and its exact gradient alone: F_b's Jacobian and Hessian, nothing about F_e or A."""
+        st = self.kinematics.state(q)
         b = self.b
-        ob = st.o[..., b - 1, :]
+        ob = st.o[b - 1]
         J = st.point_jacobian(b, ob)
-        return manipulability_and_gradient(J[..., self.rows, :b], st.point_hessian(b, ob, J)[..., self.rows, :b])
+        return manipulability_and_gradient(J[self.rows, :b], st.point_hessian(b, ob, J)[:, self.rows, :b])
 
-    def w_b_hessian(self, q_or_state: np.ndarray | KinematicState | TaskState
-                    ) -> tuple[float, np.ndarray, np.ndarray]:
-        """w_b, its gradient and its exact Hessian (position-only selection, where the kinematic
-        second derivatives are closed form; see :meth:`KinematicState.point_jacobian_second_derivative`).
-        Given the TaskState of an evaluate with gradients, F_b's Jacobian and Hessian are reused."""
+    def w_b_hessian(self, ts: TaskState) -> tuple[float, np.ndarray, np.ndarray]:
+        """w_b, its gradient and its exact Hessian at an evaluate with gradients, whose F_b
+        Jacobian and Hessian are reused (position-only selection, where the kinematic second
+        derivatives are closed form; see :meth:`KinematicState.point_jacobian_second_derivative`)."""
         if self.selection != "position":
             raise ValueError("the exact w_b Hessian needs selection: position")
+        if ts.points_H is None:
+            raise ValueError("w_b_hessian needs a TaskState evaluated with gradients")
         b = self.b
-        if isinstance(q_or_state, TaskState) and q_or_state.points_H is not None:
-            st, J, H = q_or_state.kin, q_or_state.points_J[1], q_or_state.points_H[1]
-            ob = st.o[b - 1]
-        else:
-            st = q_or_state.kin if isinstance(q_or_state, TaskState) else (
-                q_or_state if isinstance(q_or_state, KinematicState) else self.kinematics.state(q_or_state))
-            ob = st.o[b - 1]
-            J = st.point_jacobian(b, ob)
-            H = st.point_hessian(b, ob, J)
-        T = st.point_jacobian_second_derivative(b, ob, J)
+        J, H = ts.points_J[1], ts.points_H[1]
+        T = ts.kin.point_jacobian_second_derivative(b, ts.kin.o[b - 1], J)
         return manipulability_hessian(J[:3, :b], H[:, :3, :b], T[:, :, :, :b])
 
     def constraint_points(self, q_or_state) -> list[np.ndarray]:

@@ -76,26 +76,6 @@ def test_state_rejects_wrong_shape(kin):
         kin.state(np.zeros(6))
 
 
-def test_batched_states_match_pinocchio_one_by_one(kin):
-    """states() (numpy chain product over a batch) places every frame where Pinocchio does."""
-    rng = np.random.default_rng(4)
-    qs = rng.uniform(kin.limits.lower, kin.limits.upper, (3, 5, 7))
-    batch = kin.states(qs)
-    assert batch.R.shape == (3, 5, 7, 3, 3) and batch.o.shape == (3, 5, 7, 3)
-    off = np.array([0.0, 0.0, 0.05])
-    Jb = batch.point_jacobian(4, batch.point(4, off))
-    Hb = batch.point_hessian(4, batch.point(4, off))
-    for idx in np.ndindex(3, 5):
-        st = kin.state(qs[idx])
-        np.testing.assert_allclose(batch.R[idx], st.R, atol=1e-13)
-        np.testing.assert_allclose(batch.o[idx], st.o, atol=1e-13)
-        p = st.point(4, off)
-        np.testing.assert_allclose(Jb[idx], st.point_jacobian(4, p), atol=1e-13)
-        np.testing.assert_allclose(Hb[idx], st.point_hessian(4, p), atol=1e-13)
-    with pytest.raises(ValueError, match="7 joint angles"):
-        kin.states(np.zeros((2, 6)))
-
-
 def test_point_derivatives_equal_the_point_by_point_ones(kin):
     rng = np.random.default_rng(5)
     st = kin.state(_random_q(kin, rng))

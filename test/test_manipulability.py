@@ -130,31 +130,6 @@ def test_more_rows_than_columns_is_zero():
     assert manipulability(np.ones((4, 3))) == 0.0
 
 
-def test_batched_w_b_gradient_equals_one_configuration_at_a_time(thesis_task):
-    rng = np.random.default_rng(21)
-    qs = np.array(_random_nonsingular(thesis_task, rng, 6, need_r=False))
-    w, g = thesis_task.w_b_and_gradient(qs)
-    assert w.shape == (6,) and g.shape == (6, 7)
-    for k, q in enumerate(qs):
-        w1, g1 = thesis_task.w_b_and_gradient(q)
-        assert w[k] == pytest.approx(w1, rel=1e-12)
-        np.testing.assert_allclose(g[k], g1, rtol=1e-10, atol=1e-9 * w1)   # w_b per radian sets the scale
-
-
-def test_batched_w_b_at_singular_members_agrees_with_one_at_a_time(thesis_task):
-    """w_b vanishes at theta_3 = 0 and +-pi/2 (thesis Fig. 4.2): a batch mixing those with a regular
-    configuration stays finite and gives each member what a call of its own gives."""
-    q = np.array([0.2, -0.3, 0.0, 0.9, 0.0, 0.5, 0.0])
-    qs = np.stack([q + np.eye(7)[2] * t3 for t3 in (0.0, math.pi / 2, math.pi / 4)])
-    w, g = thesis_task.w_b_and_gradient(qs)
-    assert np.all(np.isfinite(g)) and w[0] < 1e-8 and w[1] < 1e-8 and w[2] > 1e-4
-    for k in (0, 1):    # "zero" is round-off, below 1e-8 either way (as in test_w_b_zeros_and_peak)
-        assert thesis_task.w_b_and_gradient(qs[k])[0] < 1e-8
-    w1, g1 = thesis_task.w_b_and_gradient(qs[2])
-    assert w[2] == pytest.approx(w1, rel=1e-12)
-    np.testing.assert_allclose(g[2], g1, rtol=1e-10, atol=1e-9 * w1)   # w_b per radian sets the scale
-
-
 def test_det_and_solve_matches_lapack():
     rng = np.random.default_rng(22)
     for size in (3, 2, 6):
@@ -171,10 +146,7 @@ def test_det_and_solve_matches_lapack():
 def test_exact_w_b_hessian_matches_central_differences_of_the_gradient(thesis_task):
     rng = np.random.default_rng(23)
     for q in _random_nonsingular(thesis_task, rng, 10, need_r=False):
-        w, g, H = thesis_task.w_b_hessian(q)
-        # from an evaluate's TaskState (its F_b Jacobian and Hessian reused): the same numbers
-        for a, b in zip(thesis_task.w_b_hessian(thesis_task.evaluate(q)), (w, g, H)):
-            np.testing.assert_array_equal(a, b)
+        w, g, H = thesis_task.w_b_hessian(thesis_task.evaluate(q))
         w1, g1 = thesis_task.w_b_and_gradient(q)
         assert w == pytest.approx(w1, rel=1e-12)
         np.testing.assert_allclose(g, g1, rtol=1e-10, atol=1e-9 * w1)
@@ -191,4 +163,7 @@ def test_exact_w_b_hessian_needs_position_only_tracking(kin):
     c = HolonomicConstraint(4, [0.05, 0, 0], [[1, 0, 0, 0, 0, 0]])
     task = TrackingTask(kin, ConstraintSet([c]), selection="pose")
     with pytest.raises(ValueError, match="selection: position"):
-        task.w_b_hessian(np.zeros(7))
+        task.w_b_hessian(task.evaluate(np.full(7, 0.3)))
+    thesis = TrackingTask(kin, ConstraintSet([c]))
+    with pytest.raises(ValueError, match="evaluated with gradients"):
+        thesis.w_b_hessian(thesis.evaluate(np.full(7, 0.3), gradients=False))

@@ -107,17 +107,16 @@ class QuadraticProgramming(TrackingMethod):
             return g, np.zeros((n, n))
         # w_b's Hessian is closed form for position-only tracking; otherwise, and for w_r, central
         # differences of the exact gradients. w_b depends on theta_1..b only, so its differences
-        # need the first b columns and only F_b's kinematics, all 2b configurations in one batch;
-        # w_r needs every column.
+        # need the first b columns and only F_b's kinematics; w_r needs every column.
         h = 1e-5
         H = np.zeros((n, n))
         if p.alpha_b and self.task.selection == "position":
             H += p.alpha_b * self.task.w_b_hessian(ts)[2]
         elif p.alpha_b:
-            b = self.task.b
-            steps = h * E[:b]
-            _, grads = self.task.w_b_and_gradient(np.concatenate((q + steps, q - steps)))
-            H[:, :b] += p.alpha_b * (grads[:b] - grads[b:]).T / (2 * h)
+            for i in range(self.task.b):
+                gp = self.task.w_b_and_gradient(q + h * E[i])[1]
+                gm = self.task.w_b_and_gradient(q - h * E[i])[1]
+                H[:, i] += p.alpha_b * (gp - gm) / (2 * h)
         if p.alpha_r:
             for i in range(n):
                 gp = self.task.evaluate(q + h * E[i]).grad_w_r

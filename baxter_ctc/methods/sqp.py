@@ -207,9 +207,7 @@ class SequentialQuadraticProgramming(TrackingMethod):
         qp = getattr(self, "_dense_qp", None)
         if qp is None:
             qp = self._dense_qp = DenseQP(eps=1e-10, max_iter=4000, kkt_first=p.kkt_first)
-        if getattr(self, "_P_lam", None) != lam:
-            self._P, self._P_lam = lam * np.eye(n), lam
-        P = self._P
+        P = lam * np.eye(n)
         self._target = self._tracking_target(ts, ref)
         u = np.minimum(np.maximum(self.u_prev, blo), bhi)
         status, it, converged = "ok", 0, False

@@ -14,7 +14,6 @@ Both nodes speak the same three velocity-command formats, so encoding (controlle
 from __future__ import annotations
 
 import gc
-import os
 import signal
 import sys
 import time
@@ -27,7 +26,6 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..sim import CommandError
-from .scheduling import set_realtime_priority
 
 COMMAND_FORMATS = ('float64_multi_array', 'joint_state', 'baxter')
 EXIT_BAD_PARAMETER = 2
@@ -229,15 +227,6 @@ def as_priority(name: str, value: Any) -> int:
 
 REALTIME_PRIORITY_DOC = ('SCHED_FIFO priority of all this node\'s threads, 1..99 (needs CAP_SYS_NICE '
                          'or an rtprio limit; a warning otherwise); 0 = normal scheduling')
-
-
-def apply_realtime_priority(node: Any, priority: int) -> None:
-    """:func:`set_realtime_priority` with the outcome in the node's log (a warning if refused)."""
-    why = set_realtime_priority(priority)
-    if why is not None:
-        node.get_logger().warning(f'realtime_priority {priority}: {why}')
-    elif priority:
-        node.get_logger().info(f'running under SCHED_FIFO at priority {priority}')
 
 
 # -- run loop -----------------------------------------------------------------------------------

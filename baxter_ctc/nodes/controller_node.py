@@ -82,8 +82,9 @@ from ..config import (ConstraintSection, ExperimentConfig, experiment_from_dict,
 from ..controller import ControlOutput, Controller
 from ..schema import ConfigError, FieldInfo, describe, to_dict
 from .common import (COMMAND_FORMATS, LATCHED_QOS, REALTIME_PRIORITY_DOC, RELIABLE_QOS, CommandCodec,
-                     ParameterError, Throttle, apply_realtime_priority, as_bool, as_float, as_names,
+                     ParameterError, Throttle, as_bool, as_float, as_names,
                      as_priority, as_str, as_topic, declare, guarded, one_line, run_node)
+from .scheduling import apply_realtime_priority
 
 NODE_NAME = 'controller'
 TRIGGERS = ('timer', 'joint_state')
@@ -137,6 +138,11 @@ class ControllerNode(Node):
             raise self._config_error(exc) from None
         self.T = self.ctrl.T
         self.duration = self.ctrl.duration
+        # Steps between two sets of diagnostics: 1 up to diagnostics_rate, e.g. 5 at 500 Hz for
+        # 100 Hz. At 500 Hz the five topics would double a step's messages, and on two cores the
+        # controller and the recorder then miss periods.
+        self._diagnostics_every = (1 if self.diagnostics_rate <= 0.0 else
+                                   max(1, int(round(1.0 / (self.T * self.diagnostics_rate)))))
         self.codec = CommandCodec(self.command_format, self.joint_names)
         self._setup_ros()
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -593,14 +599,6 @@ class ControllerNode(Node):
             u = np.zeros(7)
         self._send(self.codec.encode(u, self._stamp_msg(stamp)))
 
-    def _diagnostics_every(self) -> int:
-        """Steps between two sets of diagnostics: 1 up to diagnostics_rate, e.g. 5 at 500 Hz for
-        100 Hz. At 500 Hz the five topics would double the messages of a step, and on two cores
-        the controller and the recorder then miss periods."""
-        if self.diagnostics_rate <= 0.0:
-            return 1
-        return max(1, int(round(1.0 / (self.T * self.diagnostics_rate))))
-
     def _publish_diagnostics(self, out: ControlOutput, u: np.ndarray, stamp_ns: int) -> None:
         stamp = self._stamp_msg(stamp_ns)
         echo = JointState()  # first: its publish time is the command's (latency measurements)
@@ -610,7 +608,7 @@ class ControllerNode(Node):
         self._echo_pub.publish(echo)
         info = out.info
         self._solve_pub.publish(self._vec(stamp, info.solve_time, info.iterations, float(info.fallback)))
-        if (self.steps - 1) % self._diagnostics_every() and not out.finished:
+        if (self.steps - 1) % self._diagnostics_every and not out.finished:
             return
 
         def point(p: np.ndarray) -> PointStamped:

@@ -50,7 +50,7 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from std_srvs.srv import Trigger
 
 from baxter_ctc import bag
-from baxter_ctc.nodes.scheduling import set_realtime_priority
+from baxter_ctc.nodes.scheduling import apply_realtime_priority
 
 NODE_NAME = 'recorder'
 
@@ -196,11 +196,7 @@ class RecorderNode(Node):
         self.get_logger().info(
             f'recording into {self.writer.mcap_path} (compression {self.compression}); '
             f'topics: {wanted}')
-        why = set_realtime_priority(self.realtime_priority)   # after the DDS threads exist
-        if why is not None:
-            self.get_logger().warning(f'realtime_priority {self.realtime_priority}: {why}')
-        elif self.realtime_priority:
-            self.get_logger().info(f'running under SCHED_FIFO at priority {self.realtime_priority}')
+        apply_realtime_priority(self, self.realtime_priority)   # after the DDS threads exist
 
     # -- parameters ------------------------------------------------------------------
     def _declare(self, name: str, default: Any, kind: int, description: str) -> Any:

@@ -7,7 +7,7 @@ the methods, can use it too.
 from __future__ import annotations
 
 import os
-from typing import Optional
+from typing import Any, Optional
 
 
 def set_realtime_priority(priority: int) -> Optional[str]:
@@ -39,3 +39,12 @@ def set_realtime_priority(priority: int) -> Optional[str]:
     except OSError as exc:
         return f"{' '.join(str(exc).split())}; running with normal scheduling"
     return None
+
+
+def apply_realtime_priority(node: Any, priority: int) -> None:
+    """:func:`set_realtime_priority` with the outcome in the node's log (a warning if refused)."""
+    why = set_realtime_priority(priority)
+    if why is not None:
+        node.get_logger().warning(f'realtime_priority {priority}: {why}')
+    elif priority:
+        node.get_logger().info(f'running under SCHED_FIFO at priority {priority}')

@@ -56,8 +56,9 @@ from ..model import DEFAULT_ARMATURE, DEFAULT_KV
 from ..schema import ConfigError, build
 from ..sim import BaxterSim, CommandError, SimSettings
 from .common import (COMMAND_FORMATS, REALTIME_PRIORITY_DOC, RELIABLE_QOS, CommandCodec, ParameterError,
-                     Throttle, apply_realtime_priority, as_bool, as_float, as_floats, as_priority,
+                     Throttle, as_bool, as_float, as_floats, as_priority,
                      as_str, as_topic, declare, guarded, one_line, run_node)
+from .scheduling import apply_realtime_priority
 
 NODE_NAME = 'sim'
 MODES = ('realtime', 'lockstep')
