@@ -263,7 +263,8 @@ class ExperimentConfig:
         doc="predict the joint angles at the time the command acts "
         "(Smith predictor over the commands issued since the state's stamp): off, "
         "auto (the state's age plus sim.command_delay, through sim.servo_lag) or "
-        "the command delay in seconds",
+        "the command delay in seconds; with a command delay d_c the controller also "
+        "starts ceil(d_c / T) periods before t = 0, so its first command acts at t = 0",
         unit="s",
     )
     state_filter_time: float = setting(

@@ -86,6 +86,8 @@ RESUME_SAMPLES = 2000  # at most this many candidate times between the pause and
 #: Start anchor: rest readings farther than this from the start reading (any joint) were taken
 #: while the arm still moved, and are left out of the mean (rad; 10x the preset's noise).
 REST_TOLERANCE = 1e-3
+#: A planned-for time this close below 0 counts as the trajectory's start (s; lead_time).
+LEAD_SNAP = 1e-9
 
 
 class TrajectoryClock:
@@ -280,6 +282,8 @@ class Controller:
         if not self.started:
             self.start(q)
         q, t, now = self._compensate(np.asarray(q, dtype=float), t, now)
+        if t < -LEAD_SNAP and self.lead_time():  # it acts before the trajectory starts: wait
+            return self._lead_in_output(q, t, now)
         ts = self.task.evaluate(q, gradients=self._needs_gradients())
         t = self._trajectory_time(t, ts.p_e)  # t less the time spent held
         self._integrate_drift(q, ts.A, t)
@@ -314,6 +318,44 @@ class Controller:
         )
 
     # -- delay compensation -------------------------------------------------------------------
+    def lead_time(self) -> float:
+        """How long before the trajectory's t = 0 the first command must be issued (s).
+
+        Why: with a command delay d_c nothing sent at t = 0 moves the arm before d_c, while a
+        trajectory that starts at speed is already d_c v ahead; the Smith predictor only plans
+        from then on. Knowing d_c, the controller starts stepping ceil(d_c / T) periods early,
+        so the first command that is not a hold acts at t = 0 (d_c a multiple of T) or within a
+        period of it. 0 without compensation (nothing is known of the delay) or with d_c = 0, so
+        the ideal plant's runs are unchanged.
+        """
+        delay = self.command_delay()
+        if not delay:
+            return 0.0
+        return math.ceil(delay / self.T - 1e-9) * self.T
+
+    def _lead_in_output(self, q: np.ndarray, horizon: float, now: float) -> ControlOutput:
+        """Zero command for a period that ends before the trajectory starts (see lead_time)."""
+        u = np.zeros(self.task.n)
+        self.limiter.reset()
+        self._record(now, u)
+        ts = self.task.evaluate(q, gradients=False)
+        assert self.p0 is not None
+        zero = np.zeros(self.task.m)
+        return ControlOutput(
+            t=horizon,
+            u=u,
+            info=StepInfo(status="lead-in"),
+            p_d=self.p0.copy(),
+            p_e=ts.p_e,
+            error=self.p0 - ts.p_e,
+            v_d=zero,
+            v_c=zero.copy(),
+            drift=self.drift.copy(),
+            w_b=ts.w_b,
+            w_r=ts.w_r,
+            state=ts,
+        )
+
     def command_delay(self) -> float | None:
         """The command transport delay to compensate (s), or None when compensation is off."""
         setting = self.cfg.delay_compensation
@@ -322,6 +364,11 @@ class Controller:
         if setting == "auto":  # what the experiment's plant declares (0 for the ideal sim)
             return float(self.cfg.sim.command_delay or 0.0)
         return float(setting)
+
+    def declared_state_age(self) -> float:
+        """A state's age where no clock measures it (lockstep): the experiment plant's state delay
+        under ``auto``, else 0 (s)."""
+        return float(self.cfg.sim.state_delay or 0.0) if self.cfg.delay_compensation == "auto" else 0.0
 
     def _make_predictor(self) -> StatePredictor | None:
         delay = self.command_delay()
@@ -337,9 +384,7 @@ class Controller:
         The state's age (now - t) comes from its stamp; d_c from the setting. Off: as measured.
         """
         if now is None:  # no clock to measure the age with: the age the plant declares
-            now = t + (
-                float(self.cfg.sim.state_delay or 0.0) if self.cfg.delay_compensation == "auto" else 0.0
-            )
+            now = t + self.declared_state_age()
         now = max(float(now), t)
         if self.predictor is None:
             return q, t, now

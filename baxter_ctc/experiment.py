@@ -73,9 +73,10 @@ def run_experiment(
     it = np.zeros(N)
     known: list = [None] * N  # the controller's kinematics where it planned from the true angles
     plant = Plant(sim, plant_settings(cfg), dt)
-    s0 = rest_before_start(ctrl, plant, cfg.anchor_rest_time)  # t = 0 is physics step s0
+    s0 = rest_before_start(ctrl, plant, cfg.anchor_rest_time)
     state = plant.latest()
     ctrl.start(state.q)
+    s0 = lead_in(ctrl, plant, s0, steps)  # t = 0 is physics step s0
     t0 = sim.time
     for k in range(N):
         t = k * T
@@ -119,6 +120,22 @@ def rest_before_start(ctrl: Controller, plant: Plant, rest_time: float) -> int:
     for state in plant.advance(int(round(rest_time / plant.dt))):
         ctrl.observe_at_rest(state.q, state.step * plant.dt)
     return plant.steps
+
+
+def lead_in(ctrl: Controller, plant: Plant, s_start: int, steps: int) -> int:
+    """Step the controller for its lead time (:meth:`Controller.lead_time`) before t = 0.
+
+    Its commands there act, after the command delay, from t = 0 on at the latest; the ones that
+    would act earlier are zero. Returns the physics step at which the trajectory's t = 0 falls.
+    """
+    k_lead = int(round(ctrl.lead_time() / ctrl.T))
+    s0 = s_start + k_lead * steps
+    for k in range(-k_lead, 0):
+        state = plant.latest()
+        out = ctrl.step(state.q, (state.step - s0) * plant.dt, now=k * ctrl.T)
+        plant.send(out.u)
+        plant.advance(steps)
+    return s0
 
 
 def _steps_and_duration(ctrl: Controller, dt: float, dur: float) -> tuple[int, float]:

@@ -334,6 +334,44 @@ def test_compensation_halves_the_error_of_a_20_ms_delay_each_way(method):
     assert 2.0 * on <= off
 
 
+QUIET_20_MS = ["sim.command_delay=0.02", "sim.state_delay=0.02", "sim.position_noise=0"]
+QUIET_20_MS += ["sim.velocity_noise=0", "sim.quantisation=0"]
+
+
+@pytest.mark.parametrize("method", ["kc", "qp", "sqp"])
+def test_compensation_halves_the_whole_runs_error_start_included(method):
+    """scleronomic_real, 20 ms each way, noise off, 6 s, the start included: with compensation the
+    first commands go out 20 ms before t = 0 (Controller.lead_time), so the arm no longer stands
+    still while the trajectory starts at speed. Measured: KC 0.0232 / 0.0900 mm (3.9x), QP 0.0525
+    / 0.1315 (2.5x), SQP 0.0260 / 0.0843 (3.2x); without the lead-in the ratio was 1.44-1.71."""
+    on = _steady_rms(load_experiment("scleronomic_real", QUIET_20_MS), method, 6.0, after=-1.0)
+    off_cfg = load_experiment("scleronomic_real", QUIET_20_MS + ["delay_compensation=off"])
+    off = _steady_rms(off_cfg, method, 6.0, after=-1.0)
+    print(f"\n{method}: whole-run RMS with compensation {on:.4f} mm, without {off:.4f} mm ({off / on:.2f}x)")
+    assert 2.0 * on <= off
+
+
+@pytest.mark.parametrize(("delay", "lead", "first_planned"), [(0.02, 0.02, 0.0), (0.015, 0.02, 0.005)])
+def test_the_first_command_is_planned_to_act_at_t_0(delay, lead, first_planned):
+    """The controller steps ceil(d_c / T) periods before t = 0; a command that would act before
+    t = 0 is a hold (zero, the trajectory not started), the first other one is planned for the
+    time it acts, d_c after its issue, within a period of t = 0."""
+    from baxter_ctc.controller import Controller
+
+    cfg = load_experiment("scleronomic_real", [f"sim.command_delay={delay}", "sim.state_delay=0.01"])
+    ctrl = Controller(cfg, "kc")
+    assert ctrl.lead_time() == pytest.approx(lead)
+    ctrl.start(Q0)
+    outs = [ctrl.step(Q0, now - 0.01, now=now) for now in (-0.02, -0.01)]
+    held = [o for o in outs if o.info.status == "lead-in"]
+    moving = [o for o in outs if o.info.status != "lead-in"]
+    assert all(not np.any(o.u) for o in held) and len(held) == (1 if first_planned else 0)
+    assert moving[0].t == pytest.approx(first_planned) and np.any(moving[0].u)
+    off = Controller(load_experiment("scleronomic_real", ["delay_compensation=off"]), "kc")
+    assert off.lead_time() == 0.0  # nothing is known of the delay: no lead
+    assert Controller(load_experiment("scleronomic"), "kc").lead_time() == 0.0  # the ideal plant
+
+
 def test_the_anchor_at_rest_keeps_every_seed_accurate():
     """scleronomic_real KC, 8 s, seeds 0-3: the 3-D RMS error of the true arm is at most 0.06 mm
     for each seed. The controller anchors the trajectory on the mean of 1 s of readings at rest

@@ -131,6 +131,49 @@ def test_two_lockstep_launches_with_one_seed_record_the_same_messages(
     assert np.max(np.abs(pa - pc)) > 1e-6, "another seed must give other noise"
 
 
+@pytest.mark.timeout(300)
+def test_the_nodes_lead_the_trajectory_start_as_the_batch_does(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """scleronomic_real without noise, 20 ms each way, KC, 2 s, lockstep through the launcher: the
+    controller node issues its first command 40 ms of state time before the trajectory's t = 0
+    (the state's declared age plus the lead, Controller.lead_time), says where t = 0 falls on
+    ~/trajectory_clock, and the bag's errors are the batch's (measured: max 0.1834 mm in both,
+    RMS within 1 %; without the lead the node's max was 0.468 mm)."""
+    import json
+
+    from baxter_ctc.config import load_experiment
+    from baxter_ctc.experiment import run_experiment
+
+    sets = ["sim.position_noise=0", "sim.velocity_noise=0", "sim.quantisation=0"]
+    sets += ["sim.command_delay=0.02", "sim.state_delay=0.02"]
+    bag, report = tmp_path / "bag", tmp_path / "report"
+    args = [
+        "launch",
+        "scleronomic_real",
+        "--method",
+        "kc",
+        "--duration",
+        "2",
+        "--set",
+        "sim.ros_profile=default",
+    ]
+    for item in sets:
+        args += ["--set", item]
+    res = run_cli([*args, "--bag", str(bag), "--report", str(report), "--no-plots"], ros_env)
+    assert res.returncode == 0, f"{res.stdout}\n{res.stderr}"
+    contents = read_bag(bag)
+    (clock,) = [m for _, m in contents.messages["/controller/trajectory_clock"]]
+    first_echo = contents.messages["/controller/command"][0][1]
+    assert stamp_ns(clock) - stamp_ns(first_echo) == 40_000_000
+    assert clock.time_ref.sec == 0 and clock.time_ref.nanosec == 0
+    m = json.loads((report / "metrics.json").read_text())
+    batch = run_experiment(load_experiment("scleronomic_real", sets), "kc", duration=2.0).metrics
+    assert m["max_error"] == pytest.approx(batch["max_error"], rel=0.01)
+    for axis in "xyz":
+        assert m[axis]["rms"] == pytest.approx(batch[axis]["rms"], rel=0.03), axis
+
+
 @pytest.mark.timeout(120)
 def test_realtime_sim_guard_over_dds(ros_env: dict[str, str], tmp_path: Path) -> None:
     """Realtime sim, 100 Hz commands for 2 s each: 1e6 rad/s on every joint (refused: the arm

@@ -282,8 +282,23 @@ class ControllerNode(ExperimentParamsMixin, OutputsMixin, HoldsMixin, Node):
     # == stepping ================================================================================
     def _begin(self, stamp: int, q: np.ndarray) -> None:
         self.ctrl.start(q)
-        self._t0_ns = stamp
-        self._k_next = 0
+        # with a known command delay the first commands go out before t = 0 (Controller.lead_time),
+        # counted from now: the clock on the timer, the state's time plus its declared age in lockstep
+        lead = self.ctrl.lead_time()
+        age = 0.0 if self.trigger == "timer" else self.ctrl.declared_state_age()
+        if not lead:
+            self._t0_ns = stamp
+        elif self.trigger == "timer":
+            self._t0_ns = self.get_clock().now().nanoseconds + int(round(lead * 1e9))
+        else:
+            self._t0_ns = stamp + int(round((age + lead) * 1e9))
+        self._k_next = -int(round((lead + age) / self.T)) if lead else 0  # in state time (lockstep)
+        if lead:  # where the trajectory's t = 0 falls, for the bag's time axis
+            self._clock_pub.publish(
+                TimeReference(
+                    header=self._echo_header(self._t0_ns), source="trajectory", time_ref=Time().to_msg()
+                )
+            )
         self._t_last = 0.0
         self._last_stamp = None
         self._start_requested = False
