@@ -44,7 +44,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <!-- pip-only (no rosdep key in rosdistro; requirements.txt pins them):
-       mujoco, osqp, qpsolvers, mcap, mcap-ros2-support, distributed, pin-pink, mink -->
+       mujoco, osqp, qpsolvers, mcap, mcap-ros2-support, distributed, pin-pink, mink, numba -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>

@@ -32,6 +32,7 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from .kernels import rows_and_derivatives_into
 from .kinematics import AttachedFrame, KinematicState
 
 
@@ -297,34 +298,16 @@ class HolonomicConstraint(Constraint):
         Jacobian and Hessian, when the caller has them already (the task's batched pass)."""
         if J is None or H is None:
             J, H = st.point_derivatives((self.link,), self.point(st)[None])
-        J, H = J[0], H[0]
         DRl, DRa = self._rows(st)
-        Hl, Ha = H[:, :3], H[:, 3:]
-        if self.frame == "body":
-            # The rows turn with F_c: d(d_r)/dtheta_i = z_i x d_r for i <= b, which adds
-            # (z_i x d_r) . x = -d_r . (z_i x x) to dA_i for every column x of J.
-            rows = _row_masks(self.link, st.n)
-            Sz = st._skew_z()
-            Hl = Hl - (Sz @ J[:3]) * rows
-            if DRa is not None:
-                Ha = Ha - (Sz @ J[3:]) * rows
-        A = DRl @ J[:3]
-        dA = DRl @ Hl  # (m,3) @ (n,3,n) -> (n,m,n)
-        if DRa is not None:
-            A = A + DRa @ J[3:]
-            dA = dA + DRa @ Ha
+        A, dA = np.empty((self.m, st.n)), np.empty((st.n, self.m, st.n))
+        # The rows turn with F_c in the body frame: d(d_r)/dtheta_i = z_i x d_r for i <= b, which
+        # adds (z_i x d_r) . x = -d_r . (z_i x x) to dA_i for every column x of J (the kernel).
+        turning = self.link if self.frame == "body" else 0
+        rows_and_derivatives_into(DRl, _NO_ROWS if DRa is None else DRa, J[0], H[0], st.z, turning, A, dA)
         return A, dA
 
 
-_ROWS: dict[tuple[int, int], np.ndarray] = {}
-
-
-def _row_masks(link: int, n: int) -> np.ndarray:
-    """(n, 1, 1) 0/1 mask of the joints i < link (0-based) that turn F_link."""
-    m = _ROWS.get((link, n))
-    if m is None:
-        m = _ROWS[(link, n)] = (np.arange(n) < link).astype(float)[:, None, None]
-    return m
+_NO_ROWS = np.empty((0, 3))  # rows_and_derivatives_into's "no rotation part"
 
 
 class ConstraintSet:

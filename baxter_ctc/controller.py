@@ -178,6 +178,8 @@ class Controller:
         self.clock = TrajectoryClock(self.T)
         self.limiter = CommandRateLimiter(cfg.robot.max_acceleration, self.T, self.task.n)
         self.method.set_rate_limit(cfg.robot.max_acceleration)  # it plans within the limiter
+        # numba loads (or compiles) baxter_ctc.kernels now, not in the first control period
+        self.task.evaluate(np.asarray(cfg.initial_joint_angles, dtype=float))
 
     # -- life cycle ---------------------------------------------------------------------------
     def observe_at_rest(self, q: np.ndarray, stamp: float) -> None:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kernels import point_derivatives_into
 from .model import RIGHT_ARM_JOINTS, RIGHT_ARM_LINKS, JointLimits, build_pinocchio_model, read_limits
 
 _NEXT = np.array([1, 2, 0])
@@ -55,56 +56,16 @@ def adjoint(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
-#: skew(p) = (p @ _EPS).reshape(3, 3) for one point or a stack of them: one matmul builds the
-#: cross-product matrices of all K points, exactly (every entry is +-1 times a coordinate).
-_EPS = np.zeros((3, 9))
-_EPS[2, 1] = _EPS[0, 5] = _EPS[1, 6] = -1.0
-_EPS[1, 2] = _EPS[2, 3] = _EPS[0, 7] = 1.0
+_NO_HESSIANS = np.empty((0, 1, 1, 1))  # point_derivatives_into's "Jacobians only"
+_LINK_ARRAYS: dict[tuple[int, ...], np.ndarray] = {}
 
 
-def skew_stack(P: np.ndarray) -> np.ndarray:
-    """[p]x for each row of P (K, 3): (K, 3, 3)."""
-    return (P @ _EPS).reshape(P.shape[:-1] + (3, 3))
-
-
-_MASKS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _masks(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(i <= j, i < j) over (i, j) of n joints, shaped (n, 1, n) to broadcast over (i, xyz, j)."""
-    m = _MASKS.get(n)
-    if m is None:
-        m = (
-            np.triu(np.ones((n, n), dtype=bool))[:, None, :],
-            np.triu(np.ones((n, n), dtype=bool), 1)[:, None, :],
-        )
-        _MASKS[n] = m
-    return m
-
-
-_COLUMNS: dict[tuple[tuple[int, ...], int], np.ndarray] = {}
-
-
-def _column_masks(links: tuple[int, ...], n: int) -> np.ndarray:
-    """(K, 1, n) 0/1 masks, 1 for the joints j < links[k] that move point k."""
-    m = _COLUMNS.get((links, n))
-    if m is None:
-        m = _COLUMNS[(links, n)] = (np.arange(n)[None, :] < np.asarray(links)[:, None])[:, None, :].astype(
-            float
-        )
-    return m
-
-
-_GATHER: dict[int, np.ndarray] = {}
-
-
-def _hessian_gather(n: int) -> np.ndarray:
-    """Flat indices into C (n, 3, n) of C[min(i, j), :, max(i, j)] for every (i, :, j)."""
-    g = _GATHER.get(n)
-    if g is None:
-        i, r, j = np.meshgrid(np.arange(n), np.arange(3), np.arange(n), indexing="ij")
-        g = _GATHER[n] = np.ravel_multi_index((np.minimum(i, j), r, np.maximum(i, j)), (n, 3, n)).ravel()
-    return g
+def _link_array(links: tuple[int, ...]) -> np.ndarray:
+    """The links as the int64 array the kernel takes, built once per tuple."""
+    arr = _LINK_ARRAYS.get(links)
+    if arr is None:
+        arr = _LINK_ARRAYS[links] = np.array(links, dtype=np.int64)
+    return arr
 
 
 _SECOND: dict[int, tuple[np.ndarray, ...]] = {}
@@ -141,7 +102,7 @@ class AttachedFrame:
 class KinematicState:
     """Everything kinematic at one configuration theta, computed once and shared by all queries."""
 
-    __slots__ = ("q", "n", "R", "o", "z", "_cache")
+    __slots__ = ("q", "n", "R", "o", "z")
 
     def __init__(self, q: np.ndarray, R: np.ndarray, o: np.ndarray, z: np.ndarray | None = None):
         self.q = q
@@ -149,7 +110,6 @@ class KinematicState:
         self.R = R  # (n, 3, 3) orientation of F_i in F0
         self.o = o  # (n, 3) origin of F_i in F0
         self.z = R[:, :, 2] if z is None else z  # (n, 3) joint axes (URDF axis 0 0 1)
-        self._cache: dict = {}
 
     # -- placements ---------------------------------------------------------------------------
     def rotation(self, link: int) -> np.ndarray:
@@ -208,43 +168,17 @@ class KinematicState:
         self, links: Sequence[int], points: np.ndarray, hessians: bool = True
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Jacobians (K, 6, n) and Hessians (K, n, 6, n) of K points at once, point k fixed to
-        F_links[k], from a handful of numpy calls for all of them (written into preallocated
-        outputs; numpy's cost here is per call, not per element).
+        F_links[k]: one compiled loop (:func:`baxter_ctc.kernels.point_derivatives_into`).
 
-        With C[k, i, :, j] = z_i x v_kj (one batched matmul by the [z_i]x), the linear Hessian
-        rows are C[k, i, :, j] for i <= j and C[k, j, :, i] for i > j: one gather.
+        The linear Hessian rows are z_i x v_kj for i <= j and z_j x v_ki for i > j; the angular
+        ones z_i x z_j for i < j, the same for every point up to its link.
         """
         n = self.n
         K = len(links)
-        cols = _column_masks(tuple(links), n)  # (K, 1, n): j < link_k
         J = np.empty((K, 6, n))
-        v = cross(self.z, points[:, None, :] - self.o)  # (K, n, 3)
-        np.multiply(v.swapaxes(-1, -2), cols, out=J[:, :3])
-        np.multiply(self.z.T, cols, out=J[:, 3:])
-        if not hessians:
-            return J, None
-        H = np.empty((K, n, 6, n))
-        C = self._skew_z() @ J[:, None, :3]  # (K, n, 3, n)
-        # v_kj = 0 past link_k, so the masked rows and columns come out zero by themselves.
-        H[:, :, :3] = C.reshape(K, -1).take(_hessian_gather(n), axis=1).reshape(K, n, 3, n)
-        np.multiply(self._angular_hessian(), cols[:, None], out=H[:, :, 3:])
-        return J, H
-
-    def _skew_z(self) -> np.ndarray:
-        """[z_i]x for every joint axis, (n, 3, 3), once per state."""
-        S = self._cache.get("skew_z")
-        if S is None:
-            S = self._cache["skew_z"] = skew_stack(self.z)
-        return S
-
-    def _angular_hessian(self) -> np.ndarray:
-        """d z_j / d theta_i = z_i x z_j (i < j), the same for every point: (n, 3, n), once per state."""
-        A = self._cache.get("angular_hessian")
-        if A is None:
-            _, strict = _masks(self.n)
-            A = np.where(strict, self._skew_z() @ self.z.T, 0.0)
-            self._cache["angular_hessian"] = A
-        return A
+        H = np.empty((K, n, 6, n)) if hessians else _NO_HESSIANS
+        point_derivatives_into(self.z, self.o, points, _link_array(tuple(links)), J, H)
+        return J, (H if hessians else None)
 
     def frame_jacobian(self, frame: AttachedFrame) -> np.ndarray:
         p, _ = self.pose(frame)

@@ -22,6 +22,8 @@ import os
 
 import numpy as np
 
+from .kernels import constrained_manipulability_gradient_3, manipulability_gradient_3
+
 #: Below this w the gradient of sqrt(det) is unbounded; we report 0 instead of inf.
 SINGULAR_W = 1e-12
 
@@ -31,6 +33,8 @@ def manipulability(J: np.ndarray) -> float:
     r, c = J.shape
     if r > c:
         return 0.0
+    if r == 3:  # the compiled loop, with no derivatives to contract
+        return manipulability_gradient_3(J, np.empty((0, 3, c)), SINGULAR_W)[0]
     d, _ = det_and_solve(J @ J.T)
     return math.sqrt(d) if d > 0.0 else 0.0
 
@@ -44,6 +48,8 @@ def manipulability_and_gradient(J: np.ndarray, dJ: np.ndarray) -> tuple[float, n
     r, c = J.shape
     if r > c:
         return 0.0, np.zeros(n)
+    if r == 3:  # position-only tracking: the compiled loop (baxter_ctc.kernels)
+        return manipulability_gradient_3(J, dJ, SINGULAR_W)
     d, G = det_and_solve(J @ J.T, J)  # G = M^-1 J
     w = math.sqrt(d) if d > 0.0 else 0.0
     if w < SINGULAR_W:
@@ -137,6 +143,13 @@ def det_and_solve(M: np.ndarray, B: np.ndarray | None = None) -> tuple[float, np
 
 def constrained_manipulability(Je: np.ndarray, A: np.ndarray) -> float:
     """w_r = sqrt(det(Je Q Je^T)) with Je the selected rows of the end-effector Jacobian."""
+    n = Je.shape[1]
+    if Je.shape[0] == 3 and A.shape[0] <= 1:  # the compiled loop, unless A's row is zero
+        done, w, _ = constrained_manipulability_gradient_3(
+            Je, np.empty((0, 3, n)), A, np.empty((0, A.shape[0], n)), SINGULAR_W
+        )
+        if done:
+            return w
     Q, _ = projector(A, Je.shape[1])
     if Je.shape[0] > Je.shape[1] - A.shape[0]:
         return 0.0
@@ -153,6 +166,10 @@ def constrained_manipulability_and_gradient(
     from tr(M^-1 dM) with dM = dJe Q Je^T + Je Q dJe^T + Je dQ Je^T.
     """
     n = Je.shape[1]
+    if Je.shape[0] == 3 and A.shape[0] <= 1:  # the compiled loop, unless A's row is zero
+        done, w, g = constrained_manipulability_gradient_3(Je, dJe, A, dA, SINGULAR_W)
+        if done:
+            return w, g
     Q, Ap = projector(A, n)
     if Je.shape[0] > n - A.shape[0]:
         return 0.0, np.zeros(dJe.shape[0])

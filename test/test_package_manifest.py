@@ -42,6 +42,7 @@ PIP_ONLY = {
     "pink": "pin-pink",
     "mink": "mink",
     "rosbags": "rosbags",
+    "numba": "numba",  # python3-numba's Debian builds lag numpy; the pinned wheel matches numpy's pin
 }
 #: libraries used only when present (neither declared nor pinned)
 OPTIONAL = {"pyinstrument"}  # bench --profile's sampling profiler; cProfile otherwise

@@ -1,0 +1,227 @@
+"""Compiled inner loops of the task evaluation (numba), where numpy's per-call cost dominated.
+
+Why: the kinematic Jacobians and Hessians of a few points of a 7-joint chain are a few hundred
+multiply-adds, but built from numpy calls they cost ~17 us, almost all of it call overhead (issue
+12's profile). The same formulas as scalar loops, compiled once and cached on disk next to this
+file (``cache=True``), take ~1 us and give the same numbers to the last bit or two (the Jacobian
+bit for bit; the Hessian within 2e-16, numpy's matmul summing in another order).
+
+Pinocchio's own ``computeJointKinematicHessians`` returns per-joint 6 x n x n tensors that still
+need the point offsets applied in numpy, so it cannot remove the per-call cost; numba can.
+``NUMBA_DISABLE_JIT=1`` runs the same functions as plain Python (slow, for debugging).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = [
+    "constrained_manipulability_gradient_3",
+    "manipulability_gradient_3",
+    "point_derivatives_into",
+    "rows_and_derivatives_into",
+]
+
+
+@numba.njit(cache=True, nogil=True)
+def point_derivatives_into(
+    z: np.ndarray, o: np.ndarray, points: np.ndarray, links: np.ndarray, J: np.ndarray, H: np.ndarray
+) -> None:
+    """J (K, 6, n) and, when H has K rows, H (K, n, 6, n) of K points, point k on link links[k].
+
+    z_j, o_j: joint axes and origins in F0 (n, 3). J[k, :3, j] = v_kj = z_j x (p_k - o_j) and
+    J[k, 3:, j] = z_j for j < links[k], else 0. H[k, i, :3, j] = d v_kj / d theta_i =
+    z_min(i,j) x v_k,max(i,j); H[k, i, 3:, j] = z_i x z_j for i < j < links[k], else 0.
+    """
+    K = points.shape[0]
+    n = z.shape[0]
+    for k in range(K):
+        L = links[k]
+        for j in range(n):
+            if j < L:
+                dx = points[k, 0] - o[j, 0]
+                dy = points[k, 1] - o[j, 1]
+                dz = points[k, 2] - o[j, 2]
+                J[k, 0, j] = z[j, 1] * dz - z[j, 2] * dy
+                J[k, 1, j] = z[j, 2] * dx - z[j, 0] * dz
+                J[k, 2, j] = z[j, 0] * dy - z[j, 1] * dx
+                J[k, 3, j] = z[j, 0]
+                J[k, 4, j] = z[j, 1]
+                J[k, 5, j] = z[j, 2]
+            else:
+                for r in range(6):
+                    J[k, r, j] = 0.0
+    if H.shape[0] != K:
+        return
+    for k in range(K):
+        L = links[k]
+        for i in range(n):
+            for j in range(n):
+                a, b = (i, j) if i <= j else (j, i)
+                vx, vy, vz = J[k, 0, b], J[k, 1, b], J[k, 2, b]
+                H[k, i, 0, j] = z[a, 1] * vz - z[a, 2] * vy
+                H[k, i, 1, j] = z[a, 2] * vx - z[a, 0] * vz
+                H[k, i, 2, j] = z[a, 0] * vy - z[a, 1] * vx
+                if i < j < L:
+                    H[k, i, 3, j] = z[i, 1] * z[j, 2] - z[i, 2] * z[j, 1]
+                    H[k, i, 4, j] = z[i, 2] * z[j, 0] - z[i, 0] * z[j, 2]
+                    H[k, i, 5, j] = z[i, 0] * z[j, 1] - z[i, 1] * z[j, 0]
+                else:
+                    H[k, i, 3, j] = 0.0
+                    H[k, i, 4, j] = 0.0
+                    H[k, i, 5, j] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _inverse_times_3(M: np.ndarray, B: np.ndarray) -> tuple[float, np.ndarray]:
+    """(det M, M^-1 B) for a symmetric 3 x 3 M from its cofactors (manipulability.det_and_solve's
+    formulas); M^-1 B is left unscaled (all zero) when det <= 0."""
+    C = np.empty((3, 3))
+    for r in range(3):
+        a, b = (r + 1) % 3, (r + 2) % 3
+        C[r, 0] = M[a, 1] * M[b, 2] - M[a, 2] * M[b, 1]
+        C[r, 1] = M[a, 2] * M[b, 0] - M[a, 0] * M[b, 2]
+        C[r, 2] = M[a, 0] * M[b, 1] - M[a, 1] * M[b, 0]
+    det = M[0, 0] * C[0, 0] + M[0, 1] * C[0, 1] + M[0, 2] * C[0, 2]
+    out = np.zeros((3, B.shape[1]))
+    if det > 0.0:
+        for r in range(3):
+            for c in range(B.shape[1]):
+                out[r, c] = (C[0, r] * B[0, c] + C[1, r] * B[1, c] + C[2, r] * B[2, c]) / det
+    return det, out
+
+
+@numba.njit(cache=True, nogil=True)
+def manipulability_gradient_3(J: np.ndarray, dJ: np.ndarray, singular: float) -> tuple[float, np.ndarray]:
+    """w = sqrt(det(J J^T)) of a 3-row J and dw/dtheta_i = w <M^-1 J, dJ_i> (dJ: (n, 3, c))."""
+    Jc = np.ascontiguousarray(J)
+    c = Jc.shape[1]
+    det, G = _inverse_times_3(Jc @ Jc.T, Jc)
+    n = dJ.shape[0]
+    g = np.zeros(n)
+    w = np.sqrt(det) if det > 0.0 else 0.0
+    if w < singular:
+        return w, g
+    for i in range(n):
+        s = 0.0
+        for r in range(3):
+            for k in range(c):
+                s += dJ[i, r, k] * G[r, k]
+        g[i] = w * s
+    return w, g
+
+
+@numba.njit(cache=True, nogil=True)
+def constrained_manipulability_gradient_3(
+    Je: np.ndarray, dJe: np.ndarray, A: np.ndarray, dA: np.ndarray, singular: float
+) -> tuple[bool, float, np.ndarray]:
+    """(done, w_r, dw_r/dtheta) for a 3-row Je and at most one constraint row; done is False when
+    A's row is zero (the caller's pseudo-inverse path). Formulas: manipulability's
+    constrained_manipulability_and_gradient, with Q = I - A^+ A, A^+ = A^T / (A A^T)."""
+    n = Je.shape[1]
+    m = A.shape[0]
+    g = np.zeros(dJe.shape[0])
+    Q = np.eye(n)
+    Ap = np.zeros((n, m))
+    if m == 1:
+        s = 0.0
+        for j in range(n):
+            s += A[0, j] * A[0, j]
+        if not s > 0.0:
+            return False, 0.0, g
+        for j in range(n):
+            Ap[j, 0] = A[0, j] / s
+        for i in range(n):
+            for j in range(n):
+                Q[i, j] -= Ap[i, 0] * A[0, j]
+    if 3 > n - m:
+        return True, 0.0, g
+    Jec = np.ascontiguousarray(Je)
+    det, MinvJ = _inverse_times_3((Jec @ Q) @ Jec.T, Jec)
+    w = np.sqrt(det) if det > 0.0 else 0.0
+    if w < singular:
+        return True, w, g
+    P = MinvJ @ Q
+    nq = dJe.shape[0]
+    for i in range(nq):
+        s = 0.0
+        for r in range(3):
+            for k in range(n):
+                s += dJe[i, r, k] * P[r, k]
+        g[i] = s
+    if m == 1:
+        R = (Ap.T @ (Jec.T @ MinvJ)) @ Q  # (A^+)^T B Q, B = Je^T M^-1 Je
+        for i in range(nq):
+            s = 0.0
+            for k in range(n):
+                s += dA[i, 0, k] * R[0, k]
+            g[i] -= s
+    for i in range(nq):
+        g[i] *= w
+    return True, w, g
+
+
+@numba.njit(cache=True, nogil=True)
+def rows_and_derivatives_into(
+    DRl: np.ndarray,
+    DRa: np.ndarray,
+    J: np.ndarray,
+    H: np.ndarray,
+    z: np.ndarray,
+    turning: int,
+    A: np.ndarray,
+    dA: np.ndarray,
+) -> None:
+    """A = DRl J_v + DRa J_w (m, n) and dA_i (n, m, n) of a holonomic constraint's rows d_r (in F0
+    axes; DRa with no rows: no rotation part) at its point's Jacobian J (6, n) and Hessian H.
+
+    Rows fixed to F_c turn with it (``turning`` = b: d(d_r)/dtheta_i = z_i x d_r for i < b), which
+    adds -d_r . (z_i x x) for every column x of J; ``turning`` = 0 for rows fixed in F0.
+    """
+    m = DRl.shape[0]
+    n = J.shape[1]
+    rot = DRa.shape[0] == m
+    for r in range(m):
+        for j in range(n):
+            s = DRl[r, 0] * J[0, j] + DRl[r, 1] * J[1, j] + DRl[r, 2] * J[2, j]
+            if rot:
+                s += DRa[r, 0] * J[3, j] + DRa[r, 1] * J[4, j] + DRa[r, 2] * J[5, j]
+            A[r, j] = s
+    for i in range(n):
+        zx, zy, zz = z[i, 0], z[i, 1], z[i, 2]
+        turn = i < turning
+        for j in range(n):
+            hx, hy, hz = H[i, 0, j], H[i, 1, j], H[i, 2, j]
+            ax, ay, az = H[i, 3, j], H[i, 4, j], H[i, 5, j]
+            if turn:  # minus z_i x (column j of J_v, J_w)
+                hx -= zy * J[2, j] - zz * J[1, j]
+                hy -= zz * J[0, j] - zx * J[2, j]
+                hz -= zx * J[1, j] - zy * J[0, j]
+                ax -= zy * J[5, j] - zz * J[4, j]
+                ay -= zz * J[3, j] - zx * J[5, j]
+                az -= zx * J[4, j] - zy * J[3, j]
+            for r in range(m):
+                s = DRl[r, 0] * hx + DRl[r, 1] * hy + DRl[r, 2] * hz
+                if rot:
+                    s += DRa[r, 0] * ax + DRa[r, 1] * ay + DRa[r, 2] * az
+                dA[i, r, j] = s
+
+
+def warm_up() -> None:
+    """Compile (first run) or load (later runs) every kernel for the array layouts the task
+    evaluation passes: one evaluation of each shipped experiment's task, all gradient modes."""
+    from .config import load_experiment
+    from .controller import build_task
+
+    for name in ("scleronomic", "rheonomic"):
+        cfg = load_experiment(name)
+        task = build_task(cfg)
+        q = np.asarray(cfg.initial_joint_angles, dtype=float) + 0.1
+        for gradients in (True, "w_b", False):
+            task.evaluate(q, gradients=gradients)
+        task.w_b_and_gradient(q)
+
+
+if __name__ == "__main__":  # scripts/quickstart's bootstrap
+    warm_up()
