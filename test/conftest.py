@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 import baxter_ctc  # noqa: F401  (first: it pins BLAS to one thread before any test imports numpy)
+from baxter_ctc.launch.processes import DDS_PROFILE
 
 TEST_DIR = Path(__file__).resolve().parent
 if str(TEST_DIR) not in sys.path:
@@ -36,4 +37,6 @@ def ros_env() -> dict[str, str]:
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; conflicts with the range above
     env.pop("ROS_STATIC_PEERS", None)
+    # the nodes' Fast DDS discovery defaults, as `baxter-ctc launch` sets them (config/fastdds.xml)
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(DDS_PROFILE))
     return env

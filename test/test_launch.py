@@ -320,3 +320,27 @@ def test_bench_realtime_reports_finite_figures(ros_env: dict[str, str], capfd: p
     # a run that cannot be made is a row with its error, not an exception
     (bad,) = bench_realtime(True, methods=("kc",), rates=(0.5,), env=ros_env)["runs"]
     assert "outside [0.0001, 1] s" in bad["error"], bad
+
+
+def test_the_nodes_get_the_shipped_dds_discovery_profile_unless_one_is_set() -> None:
+    """config/fastdds.xml (participant announcements every 0.25 s; see the file for why) reaches
+    the launcher's nodes and `ros2 launch`'s, and a user's own profile wins."""
+    import xml.etree.ElementTree as ET
+
+    from baxter_ctc.launch import ros_environment
+    from baxter_ctc.launch.processes import DDS_PROFILE
+
+    env = ros_environment({"PATH": "/usr/bin"})
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(DDS_PROFILE)
+    assert (
+        ros_environment({"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"})["FASTRTPS_DEFAULT_PROFILES_FILE"]
+        == "/mine.xml"
+    )
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    part = ET.parse(DDS_PROFILE).getroot().find("f:profiles/f:participant", ns)
+    assert part is not None and part.get("is_default_profile") == "true"
+    lease = part.find("f:rtps/f:builtin/f:discovery_config/f:leaseAnnouncement", ns)
+    assert (
+        lease is not None
+        and float(lease.find("f:sec", ns).text) + 1e-9 * float(lease.find("f:nanosec", ns).text) == 0.25
+    )

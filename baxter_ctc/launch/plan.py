@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +16,7 @@ from .. import msgbuild
 from ..config import ConfigError, ExperimentConfig, load_experiment
 from ..schema import to_dict
 from .processes import (
+    DDS_PROFILE,
     DEFAULT_TOPICS,
     MODES,
     NODES,
@@ -228,7 +230,10 @@ def ros_launch_setup(
         plan.params["controller"]["auto_start"] = True
         files["controller"] = write_params(files["controller"], "controller", plan.params["controller"])
     # from this process's environment: additional_env replaces a variable, so keep its entries
-    return RosLaunchSetup(plan, path, files, msgbuild.interface_environment())
+    extra = msgbuild.interface_environment()
+    if DDS_PROFILE.is_file() and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:
+        extra["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(DDS_PROFILE)  # as `baxter-ctc launch` sets it
+    return RosLaunchSetup(plan, path, files, extra)
 
 
 def plant_parameters(cfg: ExperimentConfig) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from typing import Any
 import yaml
 
 from .. import msgbuild
+from ..model import share_dir
 
 NODES = ("recorder", "sim", "controller", "robot_state")  # start order
 EXECUTABLES = {
@@ -80,6 +81,10 @@ def node_command(node: str) -> list[str]:
     return [sys.executable, "-m", f"baxter_ctc.nodes.{exe}"]
 
 
+#: Fast DDS participant defaults for the nodes: announcements every 0.25 s, not 3 s
+DDS_PROFILE = share_dir() / "config" / "fastdds.xml"
+
+
 def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """The nodes' environment: a domain of their own, discovery on this machine only."""
     env = dict(os.environ if base is None else base)
@@ -88,6 +93,8 @@ def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
         env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated, conflicts with the range
+    if DDS_PROFILE.is_file():  # discovery within a fraction of a second (see the file)
+        env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(DDS_PROFILE))
     root = str(Path(__file__).resolve().parents[2])
     parts = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     if root not in parts:  # lets `python -m baxter_ctc.nodes.X` import this very package
