@@ -16,6 +16,7 @@ import numpy as np
 
 from .config import ExperimentConfig
 from .constraints import build_constraints, drift_increment
+from .kernels import warm_task
 from .kinematics import Kinematics
 from .methods import Reference, StepInfo, TrackingMethod, make_method
 from .predictor import StatePredictor
@@ -179,7 +180,7 @@ class Controller:
         self.limiter = CommandRateLimiter(cfg.robot.max_acceleration, self.T, self.task.n)
         self.method.set_rate_limit(cfg.robot.max_acceleration)  # it plans within the limiter
         # numba loads (or compiles) baxter_ctc.kernels now, not in the first control period
-        self.task.evaluate(np.asarray(cfg.initial_joint_angles, dtype=float))
+        warm_task(self.task, np.asarray(cfg.initial_joint_angles, dtype=float))
 
     # -- life cycle ---------------------------------------------------------------------------
     def observe_at_rest(self, q: np.ndarray, stamp: float) -> None:

@@ -208,19 +208,22 @@ def rows_and_derivatives_into(
                 dA[i, r, j] = s
 
 
+def warm_task(task, q: np.ndarray) -> None:
+    """Compile (first run) or load (later runs) the kernels for every array layout ``task``
+    passes them: each gradient mode (a method may switch with a live setting) and grad w_b alone."""
+    for gradients in (True, "w_b", False):
+        task.evaluate(q, gradients=gradients)
+    task.w_b_and_gradient(q)
+
+
 def warm_up() -> None:
-    """Compile (first run) or load (later runs) every kernel for the array layouts the task
-    evaluation passes: one evaluation of each shipped experiment's task, all gradient modes."""
+    """:func:`warm_task` for each shipped experiment's task (scripts/quickstart's bootstrap)."""
     from .config import load_experiment
     from .controller import build_task
 
     for name in ("scleronomic", "rheonomic"):
         cfg = load_experiment(name)
-        task = build_task(cfg)
-        q = np.asarray(cfg.initial_joint_angles, dtype=float) + 0.1
-        for gradients in (True, "w_b", False):
-            task.evaluate(q, gradients=gradients)
-        task.w_b_and_gradient(q)
+        warm_task(build_task(cfg), np.asarray(cfg.initial_joint_angles, dtype=float) + 0.1)
 
 
 if __name__ == "__main__":  # scripts/quickstart's bootstrap
