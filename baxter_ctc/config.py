@@ -134,6 +134,15 @@ class ManipulabilitySection:
     selection: str = setting(
         "position", doc="S: position rows only, or the full pose", choices=("position", "pose")
     )
+    ramp_time: float = setting(
+        0.0,
+        doc="soft start: the weight of the secondary objective (manipulability and joint-limit "
+        "terms) rises linearly from T / ramp_time at the first period to 1 at ramp_time, so the "
+        "null-space motion does not start as a velocity step from rest; 0: full weight at once",
+        unit="s",
+        lo=0.0,
+        hi=60.0,
+    )
 
 
 @dataclass

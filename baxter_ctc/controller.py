@@ -301,6 +301,7 @@ class Controller:
             u, info = np.zeros(self.task.n), StepInfo(status="finished")
         else:
             self.method.u_prev = self.limiter.u_prev.copy()  # the command in force (zero after a hold)
+            self.method.secondary_weight = soft_start_weight(t, self.T, self.cfg.manipulability.ramp_time)
             u, info = self.method.step(q, ts, ref)
         u = self._limit_rate(u, finished)
         self._record(now, u)
@@ -440,3 +441,16 @@ class Controller:
 
 def periods(duration: float, T: float) -> int:
     return int(math.floor(duration / T + 1e-9))
+
+
+def soft_start_weight(t: float, T: float, ramp_time: float) -> float:
+    """s(t) = min(1, (t + T) / tau_r), the secondary objective's weight for the period [t, t + T).
+
+    Started at full weight from rest, the null-space motion is a velocity step that the servos'
+    lag turns into tip and constraint error; ramped in, it is a bounded acceleration. Its value
+    at the period's end means the first command already moves a little (s = T / tau_r), and any
+    tau_r <= T is no ramp at all, so the thesis' runs are unchanged by a ramp shorter than their T.
+    """
+    if ramp_time <= 0.0:
+        return 1.0
+    return min(1.0, max(0.0, (t + T) / ramp_time))

@@ -81,7 +81,9 @@ def test_peer_side_by_side(result: dict) -> None:
     assert peer["available"], peer.get("reason")
     names = [r["name"] for r in peer["runs"]]
     assert names == ["pink-daqp", "mink-daqp", "kc", "kc*"]
-    assert peer["tuned"] == {"kc": ["methods.kc.K_p=[250,250,250]", "methods.kc.gain_period=0"]}
+    assert peer["tuned"] == {
+        "kc": ["methods.kc.K_p=[500,500,500]", "methods.kc.gain_period=0", "manipulability.ramp_time=1"]
+    }
     for r in peer["runs"]:
         assert "error" not in r, r.get("error")
         _positive_stats(r["step_time"])
@@ -102,8 +104,8 @@ def test_peer_side_by_side(result: dict) -> None:
     mink_run = peer["runs"][1]
     assert mink_run["fallbacks"] == 0 and mink_run["constraint_rms_velocity_error"] < 1e-3
     assert "EqualityConstraintTask" in peer["setup"]["mink"]["doc"]
-    # K_p = 0.5 / T instead of the thesis' K_p T_0 = 0.125-0.19 per period (62.5-94 1/s at 2 ms
-    # since the gains follow T, issue 12; it was 2.5-3.75 1/s and a 5x larger lag before)
+    # dead-beat K_p = 1 / T instead of the thesis' K_p T_0 = 0.125-0.19 per period (62.5-94 1/s
+    # at 2 ms since the gains follow T, issue 12), and the manipulability term ramped in
     assert peer["runs"][3]["rms_error"] < 0.8 * ours["rms_error"]
 
 

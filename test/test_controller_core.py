@@ -146,3 +146,77 @@ def test_the_rest_window_keeps_the_last_rest_time_of_still_readings() -> None:
     off = Controller(load_experiment("scleronomic_real", ["anchor_rest_time=0"]), "kc")
     off.observe_at_rest(q + 1e-4, 0.0)
     assert off.anchor_angles(q).tobytes() == q.tobytes()
+
+
+# -- the soft start of the secondary objective (manipulability.ramp_time) ----------------------
+
+
+def _first_command(method: str, *overrides: str) -> np.ndarray:
+    from baxter_ctc.bench.settings import _cfg
+
+    cfg = _cfg(method, 0.002, overrides)
+    ctrl = Controller(cfg, method)
+    return ctrl.step(np.asarray(cfg.initial_joint_angles, dtype=float), 0.0).u
+
+
+def test_soft_start_weight() -> None:
+    from baxter_ctc.controller import soft_start_weight
+
+    assert soft_start_weight(0.0, 0.002, 0.0) == 1.0  # off
+    assert soft_start_weight(0.0, 0.002, 1.0) == pytest.approx(0.002)
+    assert soft_start_weight(0.498, 0.002, 1.0) == pytest.approx(0.5)
+    assert soft_start_weight(5.0, 0.002, 1.0) == 1.0
+    assert soft_start_weight(-0.01, 0.002, 1.0) == 0.0  # a lead-in before t = 0
+    # a ramp no longer than the thesis' shortest T (12 ms) leaves its first command unchanged
+    assert soft_start_weight(0.0, 0.012, 0.012) == 1.0
+
+
+def test_soft_start_scales_kc_null_space_motion() -> None:
+    """KC's command is linear in mu: with the weight s at the first period it is u_mn + s (u - u_mn)."""
+    mn = _first_command("kc", "methods.kc.k_b=0", "methods.kc.k_r=0", "methods.kc.k_q=0")
+    full = _first_command("kc")
+    ramped = _first_command("kc", "manipulability.ramp_time=0.008")  # s = T / tau_r = 0.25
+    assert np.linalg.norm(full - mn) > 1e-3  # the null-space motion is there to scale
+    np.testing.assert_allclose(ramped, mn + 0.25 * (full - mn), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["qp", "sqp"])
+def test_soft_start_at_zero_weight_is_the_minimum_norm_step(method: str) -> None:
+    from baxter_ctc.bench.settings import _cfg
+    from baxter_ctc.methods import registry
+
+    q0 = np.asarray(load_experiment("scleronomic").initial_joint_angles, dtype=float)
+    mn_overrides = [f"methods.{method}.{k}={v}" for k, v in registry()[method].MIN_NORM.items()]
+    mn = Controller(_cfg(method, 0.002, mn_overrides), method).step(q0, 0.0).u
+    ctrl = Controller(_cfg(method, 0.002), method)
+    full = ctrl.step(q0, 0.0).u
+    ctrl = Controller(_cfg(method, 0.002, ["manipulability.ramp_time=60"]), method)  # s = 3.3e-5
+    ramped = ctrl.step(q0, 0.0).u
+    assert np.linalg.norm(full - mn) > 1e-3
+    print(
+        f"\n{method}: |ramped - mn| {np.linalg.norm(ramped - mn):.3g}, |full - mn| {np.linalg.norm(full - mn):.3g}"
+    )
+    assert np.linalg.norm(ramped - mn) < 5e-4 * np.linalg.norm(full - mn)
+
+
+def test_soft_start_removes_the_start_transient() -> None:
+    """At 2 ms with dead-beat gains (the bench's kc*), the full-strength null-space step from rest
+    is most of the first 0.1 s' tip error; ramped in over 1 s it is gone (measured 30 -> 5 um)."""
+    from baxter_ctc.analysis import RunSeries, derived_series
+    from baxter_ctc.bench.settings import _cfg
+    from baxter_ctc.bench.side_by_side import LockstepRun, OursStepper
+    from baxter_ctc.controller import build_task
+    from baxter_ctc.methods import registry
+
+    gains = registry()["kc"].fast_rate_overrides(0.002)
+    rms = []
+    for ramp in ("0", "1"):
+        cfg = _cfg("kc", 0.002, [*gains, f"manipulability.ramp_time={ramp}"])
+        run = LockstepRun(cfg, OursStepper(cfg, "kc"), 0.1)
+        while not run.done:
+            run.advance()
+        s = RunSeries(run.t, run.q, run.qd, run.u, run.solve, run.fallback, np.zeros(run.N))
+        e = derived_series(build_task(cfg), cfg, s)["e"]
+        rms.append(float(np.sqrt(np.mean(np.sum(e * e, axis=1)))))
+    print(f"\nfirst 0.1 s RMS tip error: full start {rms[0] * 1e6:.2f} um, ramped {rms[1] * 1e6:.2f} um")
+    assert rms[1] < 0.3 * rms[0]

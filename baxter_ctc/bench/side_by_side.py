@@ -30,11 +30,16 @@ class Stepper(Protocol):
         """(u for [t, t + T), solve time in s, whether a fallback was used)."""
 
 
+#: the soft start of the * rows (``manipulability.ramp_time``, s)
+FAST_RAMP_TIME = 1.0
+
+
 def tuned_overrides(method: str, T: float) -> list[str]:
-    """Our methods with feedback tuned for the peer's period instead of the thesis' gains (names
-    get a "*"): each class's ``fast_rate_settings`` (K_p, k_1 = 0.5 / T; SQP dead-beat), as Pink's
-    FrameTask with gain 1 is."""
-    return _method(method).fast_rate_overrides(T)
+    """Our methods set for the peer's period instead of the thesis' gains (names get a "*"):
+    each class's ``fast_rate_settings`` (dead-beat feedback, K_p = k_1 = 1 / T, SQP
+    settle_time 0, as Pink's FrameTask with gain 1) and the manipulability term ramped in over
+    FAST_RAMP_TIME, as neither peer starts a null-space motion at full speed from rest."""
+    return [*_method(method).fast_rate_overrides(T), f"manipulability.ramp_time={FAST_RAMP_TIME:g}"]
 
 
 class OursStepper:

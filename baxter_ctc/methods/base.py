@@ -90,13 +90,15 @@ class TrackingMethod(ABC):
         """Settings for a short period T instead of the thesis' gains (the bench's * rows).
 
         The thesis' gains were chosen for 50 and 12 ms; at 2 ms they leave a lag of about
-        p_d'' T / (2 K_p). Feedback gains become 0.5 / T (the error halves each period): by
-        default a per-axis ``K_p`` among the settings (KC, DLS); other methods override this.
+        p_d'' T / (2 K_p). Feedback gains become 1 / T, dead-beat as the peers' FrameTask with
+        gain 1 (K_p T = 1, inside the bound K_p T < 2; measured at 2 ms with the soft start, 0.54
+        um RMS against 0.80 for 0.5 / T): by default a per-axis ``K_p`` among the settings (KC,
+        DLS); other methods override this.
         """
         names = {f.name for f in dataclasses.fields(cls.Params)}
         if "K_p" not in names:
             return {}
-        k = 0.5 / T
+        k = 1.0 / T
         out: dict[str, Any] = {"K_p": [k, k, k]}
         if "gain_period" in names:
             out["gain_period"] = 0  # the gain as given in 1/s, not rescaled from its stated period
@@ -129,6 +131,9 @@ class TrackingMethod(ABC):
         self.steps = 0
         self.a_max: np.ndarray | None = None  # rad/s^2, see set_rate_limit
         self.v_d_peak = 0.0
+        #: s in [0, 1], the soft start's weight on the secondary objective (manipulability and
+        #: joint-limit terms), set each period by the controller (``manipulability.ramp_time``)
+        self.secondary_weight = 1.0
         self._bounds_memo: tuple | None = None  # the last velocity_bounds, with what they depend on
         self._bound_floats: tuple | None = None  # limit_bounds' per-joint constants, see there
 

@@ -156,6 +156,8 @@ class KinematicControl(TrackingMethod):
             mu = p.k_q * joint_limit_gradient(q, self.limits.lower, self.limits.upper) + (
                 0.0 if mu is None else mu
             )
+        if mu is not None and self.secondary_weight != 1.0:
+            mu = self.secondary_weight * mu
         return mu
 
     #: Below this reciprocal condition number squared of K K^T the stacked solve hands over to the

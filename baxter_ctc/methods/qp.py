@@ -122,7 +122,7 @@ class QuadraticProgramming(TrackingMethod):
 
     @classmethod
     def fast_rate_settings(cls, T: float) -> dict:
-        return {"k_1": 0.5 / T, "gain_period": 0}
+        return {"k_1": 1.0 / T, "gain_period": 0}
 
     def needs_gradients(self) -> bool | str:
         if self.params.alpha_r:
@@ -204,6 +204,8 @@ class QuadraticProgramming(TrackingMethod):
         p: QPParams = self.params  # type: ignore[assignment]
         n = self.n
         g, H = self.objective_model(q, ts)
+        if self.secondary_weight != 1.0:  # the soft start (manipulability.ramp_time)
+            g, H = self.secondary_weight * g, self.secondary_weight * H
         P = psd_part(-H) + p.damping * np.eye(n)
         Je = ts.J_e[:3]
         M = np.vstack((Je, ts.A))

@@ -318,13 +318,15 @@ class SequentialQuadraticProgramming(TrackingMethod):
         return u, bool(ok), status, int(res.nit)
 
     def _objective(self, s: TaskState) -> tuple[float, np.ndarray]:
-        """(1 - alpha) F(w_b) + alpha F(w_r) and its gradient at an evaluated prediction."""
+        """s ((1 - alpha) F(w_b) + alpha F(w_r)) and its gradient at an evaluated prediction, s the
+        soft start's weight (1 after ``manipulability.ramp_time``)."""
         p: SQPParams = self.params  # type: ignore[assignment]
         a, f = p.alpha, p.normalisation
         pb, pr = peaks_for(self.task, f)
         Fb, gb = normalised(s.w_b, s.grad_w_b, f, pb) if a < 1.0 else (0.0, 0.0)
         Fr, gr = normalised(s.w_r, s.grad_w_r, f, pr) if a > 0.0 else (0.0, 0.0)
-        return (1 - a) * Fb + a * Fr, (1 - a) * gb + a * gr
+        w = self.secondary_weight
+        return w * ((1 - a) * Fb + a * Fr), w * ((1 - a) * gb + a * gr)
 
     def _tracking_target(self, ts: TaskState, ref: Reference) -> np.ndarray:
         """Where FK(theta + u T) must be: p_d(t + T), less the part of today's error kept (3.85)."""
