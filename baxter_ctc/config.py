@@ -276,6 +276,15 @@ class ExperimentConfig:
         "starts ceil(d_c / T) periods before t = 0, so its first command acts at t = 0",
         unit="s",
     )
+    servo_feedforward: float = setting(
+        0.0,
+        doc="gain g of the servo feed-forward u = v + g K_v^-1 M(theta) (v - v_prev) / T, "
+        "with K_v = sim.kv and M the arm's inertia plus sim.armature, so the velocity servos "
+        "reach the planned speed instead of lagging it (1: the model's; 0: off, as for a "
+        "plant whose servos are not modelled)",
+        lo=0.0,
+        hi=2.0,
+    )
     state_filter_time: float = setting(
         0.0,
         doc="time constant of the low-pass on the correction between the "

@@ -20,6 +20,7 @@ from .kernels import warm_task
 from .kinematics import Kinematics
 from .methods import Reference, StepInfo, TrackingMethod, make_method
 from .predictor import StatePredictor
+from .servo_feedforward import ServoFeedforward
 from .task import TaskState, TrackingTask
 from .trajectories import Trajectory, make_trajectory
 
@@ -179,6 +180,9 @@ class Controller:
         self.clock = TrajectoryClock(self.T)
         self.limiter = CommandRateLimiter(cfg.robot.max_acceleration, self.T, self.task.n)
         self.method.set_rate_limit(cfg.robot.max_acceleration)  # it plans within the limiter
+        self.feedforward = ServoFeedforward(
+            kin.model, cfg.sim.kv, cfg.sim.armature, self.T, cfg.servo_feedforward
+        )
         # numba loads (or compiles) baxter_ctc.kernels now, not in the first control period
         warm_task(self.task, np.asarray(cfg.initial_joint_angles, dtype=float))
 
@@ -303,11 +307,12 @@ class Controller:
             self.method.u_prev = self.limiter.u_prev.copy()  # the command in force (zero after a hold)
             self.method.secondary_weight = soft_start_weight(t, self.T, self.cfg.manipulability.ramp_time)
             u, info = self.method.step(q, ts, ref)
+        v_prev = self.limiter.u_prev.copy()
         u = self._limit_rate(u, finished)
-        self._record(now, u)
+        self._record(now, u)  # the predictor's model: the arm follows the plan
         return ControlOutput(
             t=t,
-            u=u,
+            u=self._servo_command(q, u, v_prev, finished),
             info=info,
             p_d=ref.p_d,
             p_e=ts.p_e,
@@ -422,6 +427,13 @@ class Controller:
             self.limiter.reset()
             return u
         return self.limiter(np.asarray(u, dtype=float))
+
+    def _servo_command(self, q: np.ndarray, u: np.ndarray, v_prev: np.ndarray, finished: bool) -> np.ndarray:
+        """What the servos get for the plan u: with ``servo_feedforward`` the plan's change of speed
+        is fed forward (:class:`~baxter_ctc.servo_feedforward.ServoFeedforward`); a stop is sent as is."""
+        if finished or not self.feedforward.gain:
+            return u
+        return self.feedforward.command(q, u, v_prev, self.method.limit_bounds(q))
 
     def fault_command(self) -> np.ndarray:
         """Zero velocity: what the controller sends when it cannot trust its inputs."""

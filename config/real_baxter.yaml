@@ -28,3 +28,6 @@ controller:
     # Needs CAP_SYS_NICE or an rtprio limit for the user (a warning, and normal scheduling, otherwise).
     realtime_priority: 50
     exit_on_finish: true
+    # The servo feed-forward models the sim's velocity servos (sim.kv, sim.armature), not the
+    # firmware's: off here until a measured step response gives its gain.
+    servo_feedforward: 0.0

@@ -82,7 +82,12 @@ def test_peer_side_by_side(result: dict) -> None:
     names = [r["name"] for r in peer["runs"]]
     assert names == ["pink-daqp", "mink-daqp", "kc", "kc*"]
     assert peer["tuned"] == {
-        "kc": ["methods.kc.K_p=[500,500,500]", "methods.kc.gain_period=0", "manipulability.ramp_time=1"]
+        "kc": [
+            "methods.kc.K_p=[500,500,500]",
+            "methods.kc.gain_period=0",
+            "manipulability.ramp_time=1",
+            "servo_feedforward=1",
+        ]
     }
     for r in peer["runs"]:
         assert "error" not in r, r.get("error")

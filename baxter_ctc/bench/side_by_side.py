@@ -37,9 +37,14 @@ FAST_RAMP_TIME = 1.0
 def tuned_overrides(method: str, T: float) -> list[str]:
     """Our methods set for the peer's period instead of the thesis' gains (names get a "*"):
     each class's ``fast_rate_settings`` (dead-beat feedback, K_p = k_1 = 1 / T, SQP
-    settle_time 0, as Pink's FrameTask with gain 1) and the manipulability term ramped in over
-    FAST_RAMP_TIME, as neither peer starts a null-space motion at full speed from rest."""
-    return [*_method(method).fast_rate_overrides(T), f"manipulability.ramp_time={FAST_RAMP_TIME:g}"]
+    settle_time 0, as Pink's FrameTask with gain 1), the manipulability term ramped in over
+    FAST_RAMP_TIME, as neither peer starts a null-space motion at full speed from rest, and the
+    sim's servos inverted by the feed-forward (``servo_feedforward`` 1)."""
+    return [
+        *_method(method).fast_rate_overrides(T),
+        f"manipulability.ramp_time={FAST_RAMP_TIME:g}",
+        "servo_feedforward=1",
+    ]
 
 
 class OursStepper:
