@@ -307,7 +307,7 @@ class Controller:
             self.method.u_prev = self.limiter.u_prev.copy()  # the command in force (zero after a hold)
             self.method.secondary_weight = soft_start_weight(t, self.T, self.cfg.manipulability.ramp_time)
             u, info = self.method.step(q, ts, ref)
-        v_prev = self.limiter.u_prev.copy()
+        v_prev = self.limiter.u_prev  # the plan in force; the limiter rebinds it, never writes into it
         u = self._limit_rate(u, finished)
         self._record(now, u)  # the predictor's model: the arm follows the plan
         return ControlOutput(

@@ -202,10 +202,8 @@ def test_soft_start_at_zero_weight_is_the_minimum_norm_step(method: str) -> None
 def test_soft_start_removes_the_start_transient() -> None:
     """At 2 ms with dead-beat gains (the bench's kc*), the full-strength null-space step from rest
     is most of the first 0.1 s' tip error; ramped in over 1 s it is gone (measured 30 -> 5 um)."""
-    from baxter_ctc.analysis import RunSeries, derived_series
     from baxter_ctc.bench.settings import _cfg
-    from baxter_ctc.bench.side_by_side import LockstepRun, OursStepper
-    from baxter_ctc.controller import build_task
+    from baxter_ctc.bench.side_by_side import LockstepRun, OursStepper, run_interleaved
     from baxter_ctc.methods import registry
 
     gains = registry()["kc"].fast_rate_overrides(0.002)
@@ -213,10 +211,7 @@ def test_soft_start_removes_the_start_transient() -> None:
     for ramp in ("0", "1"):
         cfg = _cfg("kc", 0.002, [*gains, f"manipulability.ramp_time={ramp}"])
         run = LockstepRun(cfg, OursStepper(cfg, "kc"), 0.1)
-        while not run.done:
-            run.advance()
-        s = RunSeries(run.t, run.q, run.qd, run.u, run.solve, run.fallback, np.zeros(run.N))
-        e = derived_series(build_task(cfg), cfg, s)["e"]
-        rms.append(float(np.sqrt(np.mean(np.sum(e * e, axis=1)))))
+        run_interleaved([run])
+        rms.append(float(run.result()["rms_error"]))  # 3-D RMS of the true arm's tip error
     print(f"\nfirst 0.1 s RMS tip error: full start {rms[0] * 1e6:.2f} um, ramped {rms[1] * 1e6:.2f} um")
     assert rms[1] < 0.3 * rms[0]

@@ -6,10 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from baxter_ctc.analysis import RunSeries, derived_series
 from baxter_ctc.bench.settings import _cfg
-from baxter_ctc.bench.side_by_side import LockstepRun, OursStepper, tuned_overrides
-from baxter_ctc.controller import Controller, build_task
+from baxter_ctc.bench.side_by_side import LockstepRun, OursStepper, run_interleaved, tuned_overrides
+from baxter_ctc.controller import Controller
 from baxter_ctc.experiment import sim_settings
 from baxter_ctc.sim import BaxterSim
 
@@ -79,12 +78,9 @@ def test_the_plan_is_unchanged_and_a_stop_is_not_fed_forward() -> None:
 def _errors(cfg, duration: float) -> tuple[float, float]:
     """(RMS 3-D tip error, RMS constraint velocity error A theta_dot - v_d) of a lockstep run."""
     run = LockstepRun(cfg, OursStepper(cfg, cfg.method), duration)
-    while not run.done:
-        run.advance()
-    s = RunSeries(run.t, run.q, run.qd, run.u, run.solve, run.fallback, np.zeros(run.N))
+    run_interleaved([run])
     res = run.result()
-    e = derived_series(build_task(cfg), cfg, s)["e"]
-    return float(np.sqrt(np.mean(np.sum(e * e, axis=1)))), float(res["constraint_rms_velocity_error"])
+    return float(res["rms_error"]), float(res["constraint_rms_velocity_error"])
 
 
 @pytest.mark.parametrize("method", ["kc", "qp"])
