@@ -3,13 +3,14 @@ service calls, and the measures they take from what crosses DDS (commands, joint
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rosnodes import Probe, stamp_s, start
+from rosnodes import Probe, stamp_s, start, stderr_text
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -101,8 +102,27 @@ def call_trigger(probe: Probe, client: Any) -> Any:
     return future.result()
 
 
-def moving(states: list[tuple[float, Any]], since: float) -> float:
-    return max((max(abs(v) for v in m.velocity) for t, m in states if t > since), default=0.0)
+def newest_speed(states: list[tuple[float, Any]], window: float = 0.1) -> float:
+    """max |qd| over the joint states stamped within ``window`` s of the newest one (stamps, not
+    receipt times: a probe that was not scheduled for a while still judges the arm's motion)."""
+    if not states:
+        return 0.0
+    newest = stamp_s(states[-1][1])
+    return max(max(abs(v) for v in m.velocity) for _, m in states if stamp_s(m) > newest - window)
+
+
+def await_moving(probe: Probe, states: list[tuple[float, Any]], procs: list, speed: float = 0.05) -> None:
+    """Until the newest joint states, at most 0.1 s old, show |qd| > ``speed`` on some joint."""
+
+    def now_moving() -> bool:
+        return bool(states) and time.time() - stamp_s(states[-1][1]) < 0.1 and newest_speed(states) > speed
+
+    if not probe.spin_until(now_moving, 10.0, alive=procs):
+        age = time.time() - stamp_s(states[-1][1]) if states else float("nan")
+        raise AssertionError(
+            f"the arm should be moving: {len(states)} joint states, the newest {age:.3f} s old,"
+            f" max |qd| {newest_speed(states):.4f} rad/s near it; controller: {stderr_text(procs[-1])[-800:]}"
+        )
 
 
 def quiet_after(states: list[tuple[float, Any]], t0: float) -> float:

@@ -21,11 +21,11 @@ from armprobe import (
     T,
     around_worst,
     await_motion,
+    await_moving,
     call_trigger,
     command_steps,
     joint_state_msg,
     log_time,
-    moving,
     quiet_after,
     realtime_pair,
     reference_jump,
@@ -251,8 +251,8 @@ def test_interrupt_or_stop_sends_zero_velocity(ros_env: dict[str, str], tmp_path
         states = probe.subscribe(JointState, "/joint_states")
         client = trigger_client(probe, "stop")  # early: the server must match its request writer too
         await_motion(probe, cmds, [sim, ctrl], states=states)
+        await_moving(probe, states, [sim, ctrl])
         t0 = time.time()
-        assert moving(states, t0 - 0.1) > 0.05, "the arm should be moving"
         if how == "stop":  # (its answer can be lost: rclpy warns "failed to send response")
             client.call_async(Trigger.Request())
         else:
