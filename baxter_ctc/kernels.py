@@ -19,6 +19,7 @@ import numpy as np
 __all__ = [
     "constrained_manipulability_gradient_3",
     "manipulability_gradient_3",
+    "manipulability_hessian_3",
     "point_derivatives_into",
     "rows_and_derivatives_into",
 ]
@@ -110,6 +111,75 @@ def manipulability_gradient_3(J: np.ndarray, dJ: np.ndarray, singular: float) ->
                 s += dJ[i, r, k] * G[r, k]
         g[i] = w * s
     return w, g
+
+
+@numba.njit(cache=True, nogil=True)
+def _second_derivative_dot(z: np.ndarray, v: np.ndarray, G: np.ndarray, i: int, j: int, b: int) -> float:
+    """<G, d^2 J_v / dtheta_i dtheta_j> for the 3 x b linear Jacobian v (columns v_c) of a point
+    on F_b: column c is z_a x (z_lo x v_hi) + [j < a] (z_j x z_a) x v_bb with a, bb = min, max(i, c)
+    and lo, hi = min, max(j, bb) (kinematics' point_jacobian_second_derivative)."""
+    s = 0.0
+    for c in range(b):
+        a, bb = (i, c) if i <= c else (c, i)
+        lo, hi = (j, bb) if j <= bb else (bb, j)
+        ix = z[lo, 1] * v[2, hi] - z[lo, 2] * v[1, hi]
+        iy = z[lo, 2] * v[0, hi] - z[lo, 0] * v[2, hi]
+        iz = z[lo, 0] * v[1, hi] - z[lo, 1] * v[0, hi]
+        ox = z[a, 1] * iz - z[a, 2] * iy
+        oy = z[a, 2] * ix - z[a, 0] * iz
+        oz = z[a, 0] * iy - z[a, 1] * ix
+        if j < a:
+            wx = z[j, 1] * z[a, 2] - z[j, 2] * z[a, 1]
+            wy = z[j, 2] * z[a, 0] - z[j, 0] * z[a, 2]
+            wz = z[j, 0] * z[a, 1] - z[j, 1] * z[a, 0]
+            ox += wy * v[2, bb] - wz * v[1, bb]
+            oy += wz * v[0, bb] - wx * v[2, bb]
+            oz += wx * v[1, bb] - wy * v[0, bb]
+        s += G[0, c] * ox + G[1, c] * oy + G[2, c] * oz
+    return s
+
+
+@numba.njit(cache=True, nogil=True)
+def manipulability_hessian_3(
+    J: np.ndarray, dJ: np.ndarray, z: np.ndarray, b: int, singular: float
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """w_b = sqrt(det(J_v J_v^T)) of the point on F_b with world-aligned Jacobian J (6, n) and
+    Hessian dJ (n, 6, n), its gradient and its exact Hessian; zeros (w = 0) below ``singular``.
+
+    manipulability.manipulability_hessian's formula on the 3 x b linear block: with M = J_v J_v^T,
+    G = M^-1 J_v, g_i = <G, dJ_i>, d2w_ij = w (<dJ_i, M^-1 dJ_j P - G dJ_j^T G> + <G, d2J_ij>
+    + g_i g_j), P = I - J_v^T G, with the kinematic second derivatives d2J_ij formed on the fly.
+    Entries past b are zero, as w_b depends on theta_1..b only.
+    """
+    n = dJ.shape[0]
+    g = np.zeros(n)
+    Hw = np.zeros((n, n))
+    v = np.ascontiguousarray(J[:3, :b])
+    det, Minv = _inverse_times_3(v @ v.T, np.eye(3))
+    w = np.sqrt(det) if det > 0.0 else 0.0
+    if w < singular:
+        return 0.0, g, Hw
+    G = Minv @ v
+    P = np.eye(b) - v.T @ G
+    D = np.empty((b, 3, b))  # D_j = M^-1 dJ_j P - G dJ_j^T G
+    for j in range(b):
+        dj = np.ascontiguousarray(dJ[j, :3, :b])
+        D[j] = (Minv @ dj) @ P - (G @ dj.T) @ G
+        s = 0.0
+        for r in range(3):
+            for c in range(b):
+                s += dj[r, c] * G[r, c]
+        g[j] = s
+    for i in range(b):
+        for j in range(b):
+            s = 0.0
+            for r in range(3):
+                for c in range(b):
+                    s += dJ[i, r, c] * D[j, r, c]
+            Hw[i, j] = w * (s + _second_derivative_dot(z, v, G, i, j, b) + g[i] * g[j])
+    for i in range(b):
+        g[i] *= w
+    return w, g, Hw
 
 
 @numba.njit(cache=True, nogil=True)
@@ -212,7 +282,9 @@ def warm_task(task, q: np.ndarray) -> None:
     """Compile (first run) or load (later runs) the kernels for every array layout ``task``
     passes them: each gradient mode (a method may switch with a live setting) and grad w_b alone."""
     for gradients in (True, "w_b", False):
-        task.evaluate(q, gradients=gradients)
+        ts = task.evaluate(q, gradients=gradients)
+        if task.selection == "position" and ts.points_H is not None:
+            task.w_b_hessian(ts)  # QP's objective model
     task.w_b_and_gradient(q)
 
 

@@ -57,33 +57,6 @@ def manipulability_and_gradient(J: np.ndarray, dJ: np.ndarray) -> tuple[float, n
     return w, w * (dJ.reshape(n, -1) @ G.ravel())
 
 
-def manipulability_hessian(
-    J: np.ndarray, dJ: np.ndarray, d2J: np.ndarray
-) -> tuple[float, np.ndarray, np.ndarray]:
-    """w(J), its gradient and its Hessian from dJ (n, rows, cols) and d2J (n, n, rows, cols).
-
-    With M = J J^T, G = M^-1 J and g_i = <G, dJ_i>: dw_i = w g_i and
-    d2w_ij = w (<dJ_i, M^-1 dJ_j (I - J^T G)> - <dJ_i, G dJ_j^T G> + <G, d2J_ij> + g_i g_j),
-    from d(log det M) = 2 <G, dJ> and dG_j = M^-1 dJ_j (I - J^T G) - G dJ_j^T G.
-    """
-    n = dJ.shape[0]
-    r, c = J.shape
-    zero = (0.0, np.zeros(n), np.zeros((n, n)))
-    if r > c:
-        return zero
-    d, Minv = det_and_solve(J @ J.T, np.eye(r))
-    w = math.sqrt(d) if d > 0.0 else 0.0
-    if w < SINGULAR_W:
-        return zero
-    G = Minv @ J
-    flat = dJ.reshape(n, r * c)
-    gi = flat @ G.ravel()
-    X = (Minv @ dJ) @ (np.eye(c) - J.T @ G)
-    Y = G @ dJ.swapaxes(-1, -2) @ G
-    H = flat @ (X - Y).reshape(n, r * c).T + d2J.reshape(n, n, r * c) @ G.ravel() + np.outer(gi, gi)
-    return w, w * gi, w * H
-
-
 def projector(A: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Q = I - A^+ A and A^+ = A^T (A A^T)^-1 (A full row rank, as the constraint checks ensure
     away from singular configurations; the SVD-based pinv is the fallback there)."""

@@ -50,13 +50,19 @@ class ServoFeedforward:
         self.gain = float(gain)
         # g / (kv_j T): row j of the feed-forward gain, applied to M (v - v_prev)
         self._row_gain = self.gain / (self.kv * self.T)
-        self._diag = np.arange(n)
+        # flat indices of the strict lower triangle, of its mirror in the upper, and of the diagonal
+        lower = np.tril_indices(n, -1)
+        self._lower = np.ravel_multi_index(lower, (n, n))
+        self._mirror = np.ravel_multi_index(lower[::-1], (n, n))
+        self._diag = np.arange(n) * (n + 1)
 
     def inertia(self, q: np.ndarray) -> np.ndarray:
-        """M(theta) with the reflected rotor inertia: CRBA fills the upper triangle only."""
-        M = self._crba(self.model, self.data, np.asarray(q, dtype=float))
-        M = np.triu(M) + np.triu(M, 1).T
-        M[self._diag, self._diag] += self.armature
+        """M(theta) with the reflected rotor inertia: CRBA fills the upper triangle only, which is
+        mirrored by one indexed copy (np.triu twice cost 20 us a period)."""
+        M = np.array(self._crba(self.model, self.data, np.asarray(q, dtype=float)))  # not Pinocchio's data
+        flat = M.reshape(-1)
+        flat[self._lower] = flat[self._mirror]
+        flat[self._diag] += self.armature
         return M
 
     def command(

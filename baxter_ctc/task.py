@@ -12,13 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .constraints import ConstraintSet
+from .kernels import manipulability_hessian_3
 from .kinematics import AttachedFrame, Kinematics, KinematicState
 from .manipulability import (
+    SINGULAR_W,
     constrained_manipulability,
     constrained_manipulability_and_gradient,
     manipulability,
     manipulability_and_gradient,
-    manipulability_hessian,
 )
 
 #: Rows of a 6-D twist kept by the selection S: position-only S = [I3 0], or the full pose.
@@ -125,15 +126,13 @@ class TrackingTask:
     def w_b_hessian(self, ts: TaskState) -> tuple[float, np.ndarray, np.ndarray]:
         """w_b, its gradient and its exact Hessian at an evaluate with gradients, whose F_b
         Jacobian and Hessian are reused (position-only selection, where the kinematic second
-        derivatives are closed form; see :meth:`KinematicState.point_jacobian_second_derivative`)."""
+        derivatives are closed form; see :meth:`KinematicState.point_jacobian_second_derivative`,
+        compiled: :func:`baxter_ctc.kernels.manipulability_hessian_3`)."""
         if self.selection != "position":
             raise ValueError("the exact w_b Hessian needs selection: position")
         if ts.points_H is None:
             raise ValueError("w_b_hessian needs a TaskState evaluated with gradients")
-        b = self.b
-        J, H = ts.points_J[1], ts.points_H[1]
-        T = ts.kin.point_jacobian_second_derivative(b, ts.kin.origin(b), J)
-        return manipulability_hessian(J[:3, :b], H[:, :3, :b], T[:, :, :, :b])
+        return manipulability_hessian_3(ts.points_J[1], ts.points_H[1], ts.kin.z, self.b, SINGULAR_W)
 
     def constraint_points(self, q_or_state) -> list[np.ndarray]:
         st = q_or_state if isinstance(q_or_state, KinematicState) else self.kinematics.state(q_or_state)

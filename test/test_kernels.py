@@ -8,6 +8,7 @@ from baxter_ctc.controller import build_task
 from baxter_ctc.kernels import (
     constrained_manipulability_gradient_3,
     manipulability_gradient_3,
+    manipulability_hessian_3,
     point_derivatives_into,
 )
 
@@ -94,3 +95,44 @@ def test_a_zero_constraint_row_is_left_to_the_pseudo_inverse_path(task):
     ts = task.evaluate(_configs(task, 1)[0])
     done, _, _ = constrained_manipulability_gradient_3(ts.J_e, ts.dJ_e, np.zeros((1, 7)), ts.dA, SINGULAR)
     assert not done
+
+
+def _w_gradient_and_hessian(J, dJ, d2J):
+    """The numpy form: with M = J J^T, G = M^-1 J, g_i = <G, dJ_i>: dw_i = w g_i and
+    d2w_ij = w (<dJ_i, M^-1 dJ_j (I - J^T G)> - <dJ_i, G dJ_j^T G> + <G, d2J_ij> + g_i g_j)."""
+    n, (r, c) = dJ.shape[0], J.shape
+    Minv = np.linalg.inv(J @ J.T)
+    w = np.sqrt(np.linalg.det(J @ J.T))
+    G = Minv @ J
+    flat = dJ.reshape(n, r * c)
+    gi = flat @ G.ravel()
+    X = (Minv @ dJ) @ (np.eye(c) - J.T @ G)
+    Y = G @ dJ.swapaxes(-1, -2) @ G
+    H = flat @ (X - Y).reshape(n, r * c).T + d2J.reshape(n, n, r * c) @ G.ravel() + np.outer(gi, gi)
+    return w, w * gi, w * H
+
+
+def test_manipulability_hessian_3_equals_the_numpy_formula(task):
+    """w_b, its gradient and Hessian from F_b's J and dJ with the kinematic second derivatives of
+    point_jacobian_second_derivative; zero past b; all zero (w = 0) at a singular J."""
+    b = task.b
+    checked = 0
+    for q in _configs(task):
+        ts = task.evaluate(q)
+        J, H = ts.points_J[1], ts.points_H[1]
+        # the M^-1-twice terms cancel to cond(M)^2 round-off in either form (test_manipulability)
+        tol = np.finfo(float).eps * np.linalg.cond(J[:3, :b] @ J[:3, :b].T) ** 2
+        if tol > 1e-3:  # 3 of these 50 configs, near F_b's singularity
+            continue
+        checked += 1
+        T = ts.kin.point_jacobian_second_derivative(b, ts.kin.origin(b), J)
+        w0, g0, H0 = _w_gradient_and_hessian(J[:3, :b], H[:, :3, :b], T[:, :, :, :b])
+        w, g, Hw = manipulability_hessian_3(J, H, ts.kin.z, b, SINGULAR)
+        assert w == pytest.approx(w0, rel=1e-12)
+        np.testing.assert_allclose(g, g0, rtol=1e-9, atol=1e-9 * np.abs(g0).max())
+        np.testing.assert_allclose(Hw, H0, rtol=0, atol=max(tol, 1e-12) * np.abs(H0).max())
+        assert np.all(Hw[b:] == 0) and np.all(Hw[:, b:] == 0) and np.all(g[b:] == 0)
+    assert checked >= 40
+    ts = task.evaluate(_configs(task, 1)[0])
+    w, g, Hw = manipulability_hessian_3(np.zeros((6, 7)), ts.points_H[1], ts.kin.z, b, SINGULAR)
+    assert w == 0.0 and not g.any() and not Hw.any()

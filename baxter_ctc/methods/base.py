@@ -134,7 +134,7 @@ class TrackingMethod(ABC):
         #: s in [0, 1], the soft start's weight on the secondary objective (manipulability and
         #: joint-limit terms), set each period by the controller (``manipulability.ramp_time``)
         self.secondary_weight = 1.0
-        self._bounds_memo: tuple | None = None  # the last velocity_bounds, with what they depend on
+        self._memos: dict[str, tuple] = {}  # the last limit and velocity bounds, see _remembered
         self._bound_floats: tuple | None = None  # limit_bounds' per-joint constants, see there
 
     @property
@@ -176,23 +176,22 @@ class TrackingMethod(ABC):
         limiter would enforce it anyway, and the bound nearest the angle limit is kept.
 
         A period asks for them twice or more (the solve, the final clamp, a diagnosis) at the same
-        q and u_prev: the last pair is kept, read-only, for as long as neither nor the settings change.
+        q and u_prev: see :meth:`_remembered`.
         """
         key = (np.asarray(q, dtype=float).tobytes(), self.u_prev.tobytes())
-        memo = self._bounds_memo
-        if (
-            memo is not None
-            and memo[0] == key
-            and memo[1] is self.params
-            and memo[2] is self.a_max
-            and memo[3] is self.limits
-            and memo[4] is self.vmax
-        ):
-            return memo[5]
-        bounds = self._velocity_bounds(q)
+        return self._remembered("velocity", key, lambda: self._velocity_bounds(q))
+
+    def _remembered(self, name: str, key: tuple | bytes, compute) -> tuple[np.ndarray, np.ndarray]:
+        """The last bounds of this ``name``, read-only, while ``key`` (q, and u_prev for the rate
+        window) and the settings they are made of are unchanged; else ``compute()``'s."""
+        deps = (self.params, self.a_max, self.limits, self.vmax)
+        memo = self._memos.get(name)
+        if memo is not None and memo[0] == key and all(a is b for a, b in zip(memo[1], deps)):
+            return memo[2]
+        bounds = compute()
         for b in bounds:
             b.flags.writeable = False
-        self._bounds_memo = (key, self.params, self.a_max, self.limits, self.vmax, bounds)
+        self._memos[name] = (key, deps, bounds)
         return bounds
 
     def _velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -218,8 +217,12 @@ class TrackingMethod(ABC):
         discrete one by about u T / 2), so u T + u^2 / (2 a_max) <= d, d the distance to the limit:
         u <= a_max (sqrt(T^2 + 2 d / a_max) - T), which tends to d / T for a small d.
         """
+        q = np.asarray(q, dtype=float)
+        return self._remembered("limit", q.tobytes(), lambda: self._limit_bounds_at(q))
+
+    def _limit_bounds_at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         T = self.T
-        ql = np.asarray(q, dtype=float).tolist()
+        ql = q.tolist()
         if len(ql) == self.n and all(map(math.isfinite, ql)):
             return self._limit_bounds_floats(ql, T)
         return self._limit_bounds_arrays(q, T)
