@@ -146,9 +146,10 @@ def manipulability_hessian_3(
     """w_b = sqrt(det(J_v J_v^T)) of the point on F_b with world-aligned Jacobian J (6, n) and
     Hessian dJ (n, 6, n), its gradient and its exact Hessian; zeros (w = 0) below ``singular``.
 
-    manipulability.manipulability_hessian's formula on the 3 x b linear block: with M = J_v J_v^T,
-    G = M^-1 J_v, g_i = <G, dJ_i>, d2w_ij = w (<dJ_i, M^-1 dJ_j P - G dJ_j^T G> + <G, d2J_ij>
-    + g_i g_j), P = I - J_v^T G, with the kinematic second derivatives d2J_ij formed on the fly.
+    On the 3 x b linear block, with M = J_v J_v^T, G = M^-1 J_v, g_i = <G, dJ_i> and
+    P = I - J_v^T G: d2w_ij = w (<dJ_i, M^-1 dJ_j P - G dJ_j^T G> + <G, d2J_ij> + g_i g_j), from
+    d(log det M) = 2 <G, dJ> and dG_j = M^-1 dJ_j P - G dJ_j^T G; the kinematic second derivatives
+    d2J_ij are formed on the fly (test_kernels holds the numpy form it is checked against).
     Entries past b are zero, as w_b depends on theta_1..b only.
     """
     n = dJ.shape[0]
