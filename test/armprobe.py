@@ -121,7 +121,8 @@ def await_moving(probe: Probe, states: list[tuple[float, Any]], procs: list, spe
         age = time.time() - stamp_s(states[-1][1]) if states else float("nan")
         raise AssertionError(
             f"the arm should be moving: {len(states)} joint states, the newest {age:.3f} s old,"
-            f" max |qd| {newest_speed(states):.4f} rad/s near it; controller: {stderr_text(procs[-1])[-800:]}"
+            f" max |qd| {newest_speed(states):.4f} rad/s near it; "
+            + "; ".join(f"{p.name}: {stderr_text(p)[-600:]}" for p in procs)
         )
 
 

@@ -133,7 +133,7 @@ class TrackingMethod(ABC):
         self.v_d_peak = 0.0
         #: s in [0, 1], the soft start's weight on the secondary objective (manipulability and
         #: joint-limit terms), set each period by the controller (``manipulability.ramp_time``)
-        self.secondary_weight = 1.0
+        self.secondary_weight = 1.0  # applied through soft_started
         self._memos: dict[str, tuple] = {}  # the last limit and velocity bounds, see _remembered
         self._bound_floats: tuple | None = None  # limit_bounds' per-joint constants, see there
 
@@ -169,6 +169,12 @@ class TrackingMethod(ABC):
             None if a_max is None else np.broadcast_to(np.asarray(a_max, dtype=float), (self.n,)).copy()
         )
 
+    def soft_started(self, *terms: Any) -> tuple:
+        """The method's secondary terms (its manipulability and joint-limit parts, in whatever form
+        it states them) scaled by ``secondary_weight``; at full weight the same objects, unscaled."""
+        w = self.secondary_weight
+        return terms if w == 1.0 else tuple(w * x for x in terms)
+
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on u: :meth:`limit_bounds` within the rate window around the command in force.
 
@@ -179,16 +185,18 @@ class TrackingMethod(ABC):
         q and u_prev: see :meth:`_remembered`.
         """
         key = (np.asarray(q, dtype=float).tobytes(), self.u_prev.tobytes())
-        return self._remembered("velocity", key, lambda: self._velocity_bounds(q))
+        return self._remembered("velocity", key, self._velocity_bounds, q)
 
-    def _remembered(self, name: str, key: tuple | bytes, compute) -> tuple[np.ndarray, np.ndarray]:
+    def _remembered(
+        self, name: str, key: tuple | bytes, compute, q: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The last bounds of this ``name``, read-only, while ``key`` (q, and u_prev for the rate
-        window) and the settings they are made of are unchanged; else ``compute()``'s."""
+        window) and the settings they are made of are unchanged; else ``compute(q)``'s."""
         deps = (self.params, self.a_max, self.limits, self.vmax)
         memo = self._memos.get(name)
         if memo is not None and memo[0] == key and all(a is b for a, b in zip(memo[1], deps)):
             return memo[2]
-        bounds = compute()
+        bounds = compute(q)
         for b in bounds:
             b.flags.writeable = False
         self._memos[name] = (key, deps, bounds)
@@ -218,7 +226,7 @@ class TrackingMethod(ABC):
         u <= a_max (sqrt(T^2 + 2 d / a_max) - T), which tends to d / T for a small d.
         """
         q = np.asarray(q, dtype=float)
-        return self._remembered("limit", q.tobytes(), lambda: self._limit_bounds_at(q))
+        return self._remembered("limit", q.tobytes(), self._limit_bounds_at, q)
 
     def _limit_bounds_at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         T = self.T

@@ -82,7 +82,7 @@ class DampedLeastSquares(TrackingMethod):
         gain = np.divide(s, d, out=np.zeros_like(s), where=d > 1e-24)  # 1 / s undamped, 0 if rank is lost
         u = Vt.T @ (gain * (U.T @ r))
         if p.k_b or p.k_r:
-            mu = self.secondary_weight * (p.k_b * ts.grad_w_b + p.k_r * ts.grad_w_r)
+            (mu,) = self.soft_started(p.k_b * ts.grad_w_b + p.k_r * ts.grad_w_r)
             u = u + mu - Vt.T @ (gain * s * (Vt @ mu))
         status = "ok" if lam2 == 0.0 else f"damped (sigma_min {s[-1]:.3g})"
         peak = float(np.max(np.abs(u) / self.vmax))

@@ -156,9 +156,7 @@ class KinematicControl(TrackingMethod):
             mu = p.k_q * joint_limit_gradient(q, self.limits.lower, self.limits.upper) + (
                 0.0 if mu is None else mu
             )
-        if mu is not None and self.secondary_weight != 1.0:
-            mu = self.secondary_weight * mu
-        return mu
+        return None if mu is None else self.soft_started(mu)[0]
 
     #: Below this reciprocal condition number squared of K K^T the stacked solve hands over to the
     #: SVD-based nested one, whose pseudo-inverses truncate the near-singular directions.

@@ -204,8 +204,7 @@ class QuadraticProgramming(TrackingMethod):
         p: QPParams = self.params  # type: ignore[assignment]
         n = self.n
         g, H = self.objective_model(q, ts)
-        if self.secondary_weight != 1.0:  # the soft start (manipulability.ramp_time)
-            g, H = self.secondary_weight * g, self.secondary_weight * H
+        g, H = self.soft_started(g, H)  # manipulability.ramp_time
         P = psd_part(-H) + p.damping * np.eye(n)
         Je = ts.J_e[:3]
         M = np.vstack((Je, ts.A))

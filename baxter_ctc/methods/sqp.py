@@ -325,8 +325,7 @@ class SequentialQuadraticProgramming(TrackingMethod):
         pb, pr = peaks_for(self.task, f)
         Fb, gb = normalised(s.w_b, s.grad_w_b, f, pb) if a < 1.0 else (0.0, 0.0)
         Fr, gr = normalised(s.w_r, s.grad_w_r, f, pr) if a > 0.0 else (0.0, 0.0)
-        w = self.secondary_weight
-        return w * ((1 - a) * Fb + a * Fr), w * ((1 - a) * gb + a * gr)
+        return self.soft_started((1 - a) * Fb + a * Fr, (1 - a) * gb + a * gr)
 
     def _tracking_target(self, ts: TaskState, ref: Reference) -> np.ndarray:
         """Where FK(theta + u T) must be: p_d(t + T), less the part of today's error kept (3.85)."""
