@@ -306,6 +306,11 @@ class HolonomicConstraint(Constraint):
         rows_and_derivatives_into(DRl, _NO_ROWS if DRa is None else DRa, J[0], H[0], st.z, turning, A, dA)
         return A, dA
 
+    def compiled_rows(self) -> tuple[int, bool, np.ndarray, np.ndarray | None]:
+        """(b, rows fixed to F_c, D's displacement part, its rotation part or None): what
+        :func:`baxter_ctc.kernels.task_into` needs to form A and dA in the task's one compiled call."""
+        return self.link, self.frame == "body", self._Dl, self._Da
+
 
 _NO_ROWS = np.empty((0, 3))  # rows_and_derivatives_into's "no rotation part"
 

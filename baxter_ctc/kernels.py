@@ -8,6 +8,11 @@ bit for bit; the Hessian within 2e-16, numpy's matmul summing in another order).
 
 Pinocchio's own ``computeJointKinematicHessians`` returns per-joint 6 x n x n tensors that still
 need the point offsets applied in numpy, so it cannot remove the per-call cost; numba can.
+Once each piece was compiled, the glue between them (a dozen numpy and kernel calls per
+evaluation, each with its own dispatch) was half of the evaluation's time: :func:`task_into` runs the
+whole position-only evaluation for holonomic constraints in one call, with the same operations in
+the same order, so the same bits.
+
 ``NUMBA_DISABLE_JIT=1`` runs the same functions as plain Python (slow, for debugging).
 """
 
@@ -22,6 +27,7 @@ __all__ = [
     "manipulability_hessian_3",
     "point_derivatives_into",
     "rows_and_derivatives_into",
+    "task_into",
 ]
 
 
@@ -277,6 +283,78 @@ def rows_and_derivatives_into(
                 if rot:
                     s += DRa[r, 0] * ax + DRa[r, 1] * ay + DRa[r, 2] * az
                 dA[i, r, j] = s
+
+
+#: task_into's gradient modes: values only, grad w_b alone, every gradient (TrackingTask.evaluate)
+VALUES, W_B_GRADIENT, ALL_GRADIENTS = 0, 1, 2
+
+
+@numba.njit(cache=True, nogil=True)
+def _item_rows(R, Dl, Da, link, body):
+    """One holonomic constraint's rows d_r in F0 axes: D's parts turned by R_b when fixed to F_c
+    (np.dot, as the numpy path's D @ R^T, for the same rounding)."""
+    Dl, Da = np.ascontiguousarray(Dl), np.ascontiguousarray(Da)
+    if not body:
+        return Dl, Da
+    Rt = R[link - 1].T
+    return np.dot(Dl, Rt), (np.dot(Da, Rt) if Da.shape[0] > 0 else Da)
+
+
+@numba.njit(cache=True, nogil=True)
+def task_into(R, o, z, ee, b, links, offsets, items, Dl, Da, mode, singular, P, J, H, A, dA):
+    """The whole position-only task evaluation (TrackingTask.evaluate_state) in one compiled call,
+    for holonomic constraints: P and p_e, R_e, J and H of the points, A (and dA), w_b (and its
+    gradient) and w_r (and its gradient when ``mode`` is ALL_GRADIENTS).
+
+    Each step is the numpy path's own operation (np.dot where it used @, the same kernels where it
+    called them), so the numbers are the same; what goes is the per-call cost of a dozen numpy and
+    kernel calls. ``ee``: (link, translation (3,), rotation (3, 3)) of F_e. ``items``: (I, 4) rows
+    of (link, body frame, first row, rows with a rotation part) per constraint. Returns (p_e, R_e,
+    w_b, grad w_b, w_r, grad w_r, w_r done); w_r is not done (the caller's pseudo-inverse path)
+    for more than one constraint row or a zero row.
+    """
+    ke, te, Re = ee
+    n = z.shape[0]
+    p_e = o[ke - 1] + np.dot(R[ke - 1], te)
+    R_e = np.dot(R[ke - 1], Re)
+    P[0] = p_e
+    P[1] = o[b - 1]
+    for k in range(offsets.shape[0]):
+        L = links[2 + k]
+        P[2 + k] = o[L - 1] + np.dot(R[L - 1], offsets[k])
+    point_derivatives_into(z, o, P, links, J, H)
+    m = A.shape[0]
+    for i in range(items.shape[0]):
+        link, body, r0 = items[i, 0], items[i, 1], items[i, 2]
+        r1 = items[i + 1, 2] if i + 1 < items.shape[0] else m
+        DRl, DRa = _item_rows(R, Dl[r0:r1], Da[r0:r1] if items[i, 3] else Da[0:0], link, body == 1)
+        Jc = J[2 + i]
+        if mode == ALL_GRADIENTS:
+            rows_and_derivatives_into(
+                DRl, DRa, Jc, H[2 + i], z, link if body == 1 else 0, A[r0:r1], dA[:, r0:r1]
+            )
+        else:
+            Ai = np.dot(DRl, np.ascontiguousarray(Jc[:3]))
+            if DRa.shape[0] > 0:
+                Ai = Ai + np.dot(DRa, np.ascontiguousarray(Jc[3:]))
+            A[r0:r1] = Ai
+    Jb = J[1, 0:3, 0:b]
+    if b < 3:  # more rows than columns: w_b = 0, as manipulability() has it
+        w_b, g_b = 0.0, np.zeros(n)
+    elif mode == VALUES:
+        w_b, g_b = manipulability_gradient_3(Jb, np.empty((0, 3, b)), singular)
+    else:
+        w_b, g_b = manipulability_gradient_3(Jb, H[1, :, 0:3, 0:b], singular)
+    Je = J[0, 0:3]
+    done, w_r, g_r = False, 0.0, np.zeros(n)
+    if m <= 1:
+        if mode == ALL_GRADIENTS:
+            done, w_r, g_r = constrained_manipulability_gradient_3(Je, H[0, :, 0:3], A, dA, singular)
+        else:
+            done, w_r, g_r = constrained_manipulability_gradient_3(
+                Je, np.empty((0, 3, n)), A, np.empty((0, m, n)), singular
+            )
+    return p_e, R_e, w_b, g_b, w_r, g_r, done
 
 
 def warm_task(task, q: np.ndarray) -> None:

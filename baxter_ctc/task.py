@@ -2,7 +2,8 @@
 
 Every method asks the same questions at a configuration (where is the end-effector, what are J_e,
 A, w_b, w_r and their gradients); :meth:`TrackingTask.evaluate` answers them from one forward
-kinematics pass so that none is computed twice.
+kinematics pass so that none is computed twice; for position tracking under holonomic constraints
+(every shipped experiment) that pass is one compiled call, :func:`baxter_ctc.kernels.task_into`.
 """
 
 from __future__ import annotations
@@ -11,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constraints import ConstraintSet
-from .kernels import manipulability_hessian_3
-from .kinematics import AttachedFrame, Kinematics, KinematicState
+from .constraints import ConstraintSet, HolonomicConstraint
+from .kernels import ALL_GRADIENTS, VALUES, W_B_GRADIENT, manipulability_hessian_3, task_into
+from .kinematics import _NO_HESSIANS, AttachedFrame, Kinematics, KinematicState
 from .manipulability import (
     SINGULAR_W,
     constrained_manipulability,
@@ -21,6 +22,8 @@ from .manipulability import (
     manipulability,
     manipulability_and_gradient,
 )
+
+_NO_DA = np.empty((0, 0, 0))  # task_into's "no dA" (values or grad w_b alone)
 
 #: Rows of a 6-D twist kept by the selection S: position-only S = [I3 0], or the full pose.
 SELECTIONS: dict[str, tuple[int, ...]] = {"position": (0, 1, 2), "pose": (0, 1, 2, 3, 4, 5)}
@@ -76,6 +79,37 @@ class TrackingTask:
         self.m = self.constraints.m
         self._links = tuple([kinematics.end_effector.link, self.b] + self.constraints.links)
         self._offsets = self.constraints.offsets
+        self._compiled = self._compiled_layout()
+
+    def _compiled_layout(self) -> tuple | None:
+        """The constant arguments of :func:`baxter_ctc.kernels.task_into`, or None where the numpy
+        path runs: a pose selection (the w_b kernel takes three rows) or any constraint type other
+        than holonomic (pluggable types state their own A and dA)."""
+        items = self.constraints.items
+        if self.selection != "position" or not all(type(c) is HolonomicConstraint for c in items):
+            return None
+        ee = self.kinematics.end_effector
+        rows, Dl, Da, r0 = [], [np.zeros((0, 3))], [np.zeros((0, 3))], 0
+        for c in items:
+            link, body, dl, da = c.compiled_rows()
+            rows.append((link, int(body), r0, int(da is not None)))
+            Dl.append(dl)
+            Da.append(np.zeros_like(dl) if da is None else da)
+            r0 += dl.shape[0]
+        frame = (
+            ee.link,
+            np.ascontiguousarray(ee.translation, float),
+            np.ascontiguousarray(ee.rotation, float),
+        )
+        return (
+            frame,
+            self.b,
+            np.array(self._links, dtype=np.int64),
+            np.array(self._offsets, dtype=float).reshape(-1, 3),
+            np.array(rows, dtype=np.int64).reshape(-1, 4),
+            np.ascontiguousarray(np.concatenate(Dl)),
+            np.ascontiguousarray(np.concatenate(Da)),
+        )
 
     def evaluate(self, q: np.ndarray, gradients: bool | str = True) -> TaskState:
         """The task at q. ``gradients``: True for grad w_b and grad w_r (with dJ_e and dA), "w_b"
@@ -96,6 +130,8 @@ class TrackingTask:
     def evaluate_state(self, st: KinematicState, gradients: bool | str = True) -> TaskState:
         if gradients not in (True, False, "w_b"):
             raise ValueError(f"gradients: expected True, False or 'w_b', got {gradients!r}")
+        if self._compiled is not None:
+            return self._evaluate_compiled(st, gradients)
         sel = self._sel
         b = self.b
         p_e, R_e = st.pose(self.kinematics.end_effector)
@@ -115,6 +151,32 @@ class TrackingTask:
         w_b, g_b = manipulability_and_gradient(Jb, H[1, :, sel, :b])
         w_r, g_r = constrained_manipulability_and_gradient(Je, He, A, dA)
         return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA, J, H)
+
+    def _evaluate_compiled(self, st: KinematicState, gradients: bool | str) -> TaskState:
+        """:meth:`evaluate_state` as one compiled call (the same operations, so the same numbers:
+        ``test_task``), with the numpy pseudo-inverse path for w_r where the kernel leaves it."""
+        n, m, K = self.n, self.m, len(self._links)
+        mode = ALL_GRADIENTS if gradients is True else (W_B_GRADIENT if gradients else VALUES)
+        J = np.empty((K, 6, n))
+        H = np.empty((K, n, 6, n)) if gradients else _NO_HESSIANS
+        A = np.empty((m, n))
+        dA = np.empty((n, m, n)) if gradients is True else _NO_DA
+        P = np.empty((K, 3))
+        layout = self._compiled  # F_e, b, the links, offsets and rows: constants of the task
+        p_e, R_e, w_b, g_b, w_r, g_r, done = task_into(
+            st.R, st.o, st.z, *layout, mode, SINGULAR_W, P, J, H, A, dA
+        )
+        Je = J[0, self._sel]
+        if gradients is True:
+            He = H[0, :, self._sel]
+            if not done:
+                w_r, g_r = constrained_manipulability_and_gradient(Je, He, A, dA)
+            return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA, J, H)
+        if not done:
+            w_r = constrained_manipulability(Je, A)
+        if not gradients:
+            return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, points_J=J)
+        return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, None, H[0, :, self._sel], None, J, H)
 
     def w_b_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         """w_b and its exact gradient alone: F_b's Jacobian and Hessian, nothing about F_e or A."""
