@@ -301,9 +301,9 @@ def _item_rows(R, Dl, Da, link, body):
 
 
 @numba.njit(cache=True, nogil=True)
-def task_into(R, o, z, ee, b, links, offsets, items, Dl, Da, mode, singular, P, J, H, A, dA):
+def task_into(R, o, z, ee, b, links, offsets, items, Dl, Da, mode, singular, J, H, A, dA):
     """The whole position-only task evaluation (TrackingTask.evaluate_state) in one compiled call,
-    for holonomic constraints: P and p_e, R_e, J and H of the points, A (and dA), w_b (and its
+    for holonomic constraints: p_e, R_e, J and H of the points, A (and dA), w_b (and its
     gradient) and w_r (and its gradient when ``mode`` is ALL_GRADIENTS).
 
     Each step is the numpy path's own operation (np.dot where it used @, the same kernels where it
@@ -317,6 +317,7 @@ def task_into(R, o, z, ee, b, links, offsets, items, Dl, Da, mode, singular, P, 
     n = z.shape[0]
     p_e = o[ke - 1] + np.dot(R[ke - 1], te)
     R_e = np.dot(R[ke - 1], Re)
+    P = np.empty((links.shape[0], 3))  # the points: F_e, F_b's origin, each constrained point
     P[0] = p_e
     P[1] = o[b - 1]
     for k in range(offsets.shape[0]):
@@ -338,13 +339,12 @@ def task_into(R, o, z, ee, b, links, offsets, items, Dl, Da, mode, singular, P, 
             if DRa.shape[0] > 0:
                 Ai = Ai + np.dot(DRa, np.ascontiguousarray(Jc[3:]))
             A[r0:r1] = Ai
-    Jb = J[1, 0:3, 0:b]
     if b < 3:  # more rows than columns: w_b = 0, as manipulability() has it
         w_b, g_b = 0.0, np.zeros(n)
     elif mode == VALUES:
-        w_b, g_b = manipulability_gradient_3(Jb, np.empty((0, 3, b)), singular)
+        w_b, g_b = manipulability_gradient_3(J[1, 0:3, 0:b], np.empty((0, 3, b)), singular)
     else:
-        w_b, g_b = manipulability_gradient_3(Jb, H[1, :, 0:3, 0:b], singular)
+        w_b, g_b = manipulability_gradient_3(J[1, 0:3, 0:b], H[1, :, 0:3, 0:b], singular)
     Je = J[0, 0:3]
     done, w_r, g_r = False, 0.0, np.zeros(n)
     if m <= 1:

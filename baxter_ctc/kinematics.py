@@ -56,7 +56,8 @@ def adjoint(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
-_NO_HESSIANS = np.empty((0, 1, 1, 1))  # point_derivatives_into's "Jacobians only"
+#: point_derivatives_into's "Jacobians only" (also the task's compiled call)
+NO_HESSIANS = np.empty((0, 1, 1, 1))
 _LINK_ARRAYS: dict[tuple[int, ...], np.ndarray] = {}
 
 
@@ -176,7 +177,7 @@ class KinematicState:
         n = self.n
         K = len(links)
         J = np.empty((K, 6, n))
-        H = np.empty((K, n, 6, n)) if hessians else _NO_HESSIANS
+        H = np.empty((K, n, 6, n)) if hessians else NO_HESSIANS
         point_derivatives_into(self.z, self.o, points, _link_array(tuple(links)), J, H)
         return J, (H if hessians else None)
 

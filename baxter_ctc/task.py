@@ -14,7 +14,7 @@ import numpy as np
 
 from .constraints import ConstraintSet, HolonomicConstraint
 from .kernels import ALL_GRADIENTS, VALUES, W_B_GRADIENT, manipulability_hessian_3, task_into
-from .kinematics import _NO_HESSIANS, AttachedFrame, Kinematics, KinematicState
+from .kinematics import NO_HESSIANS, AttachedFrame, Kinematics, KinematicState
 from .manipulability import (
     SINGULAR_W,
     constrained_manipulability,
@@ -133,24 +133,23 @@ class TrackingTask:
         if self._compiled is not None:
             return self._evaluate_compiled(st, gradients)
         sel = self._sel
-        b = self.b
         p_e, R_e = st.pose(self.kinematics.end_effector)
         # F_e, the origin of F_b and every constrained point in one pass.
         J, H = st.point_derivatives(self._links, self._points(st, p_e), hessians=bool(gradients))
-        Je = J[0, sel]
-        Jb = J[1, sel, :b]
-        if gradients is not True:
+        Je, Jb = J[0, sel], J[1, sel, : self.b]
+        g_b = g_r = dA = None
+        if gradients is True:
+            A, dA = self.constraints.jacobian_and_derivative(st, J[2:], H[2:])
+            w_b, g_b = manipulability_and_gradient(Jb, H[1, :, sel, : self.b])
+            w_r, g_r = constrained_manipulability_and_gradient(Je, H[0, :, sel], A, dA)
+        else:
             A = self.constraints.jacobian(st, J[2:])
             w_r = constrained_manipulability(Je, A)
-            if not gradients:
-                return TaskState(st.q, st, p_e, R_e, Je, A, manipulability(Jb), w_r, points_J=J)
-            w_b, g_b = manipulability_and_gradient(Jb, H[1, :, sel, :b])
-            return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, None, H[0, :, sel], None, J, H)
-        He = H[0, :, sel]
-        A, dA = self.constraints.jacobian_and_derivative(st, J[2:], H[2:])
-        w_b, g_b = manipulability_and_gradient(Jb, H[1, :, sel, :b])
-        w_r, g_r = constrained_manipulability_and_gradient(Je, He, A, dA)
-        return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA, J, H)
+            if gradients:
+                w_b, g_b = manipulability_and_gradient(Jb, H[1, :, sel, : self.b])
+            else:
+                w_b = manipulability(Jb)
+        return self._state(st, gradients, p_e, R_e, J, H, A, dA, w_b, g_b, w_r, g_r)
 
     def _evaluate_compiled(self, st: KinematicState, gradients: bool | str) -> TaskState:
         """:meth:`evaluate_state` as one compiled call (the same operations, so the same numbers:
@@ -158,25 +157,44 @@ class TrackingTask:
         n, m, K = self.n, self.m, len(self._links)
         mode = ALL_GRADIENTS if gradients is True else (W_B_GRADIENT if gradients else VALUES)
         J = np.empty((K, 6, n))
-        H = np.empty((K, n, 6, n)) if gradients else _NO_HESSIANS
+        H = np.empty((K, n, 6, n)) if gradients else NO_HESSIANS
         A = np.empty((m, n))
         dA = np.empty((n, m, n)) if gradients is True else _NO_DA
-        P = np.empty((K, 3))
         layout = self._compiled  # F_e, b, the links, offsets and rows: constants of the task
         p_e, R_e, w_b, g_b, w_r, g_r, done = task_into(
-            st.R, st.o, st.z, *layout, mode, SINGULAR_W, P, J, H, A, dA
+            st.R, st.o, st.z, *layout, mode, SINGULAR_W, J, H, A, dA
         )
-        Je = J[0, self._sel]
-        if gradients is True:
-            He = H[0, :, self._sel]
-            if not done:
-                w_r, g_r = constrained_manipulability_and_gradient(Je, He, A, dA)
-            return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, g_r, He, dA, J, H)
         if not done:
-            w_r = constrained_manipulability(Je, A)
+            Je = J[0, self._sel]
+            if gradients is True:
+                w_r, g_r = constrained_manipulability_and_gradient(Je, H[0, :, self._sel], A, dA)
+            else:
+                w_r = constrained_manipulability(Je, A)
+        return self._state(st, gradients, p_e, R_e, J, H, A, dA, w_b, g_b, w_r, g_r)
+
+    def _state(
+        self,
+        st: KinematicState,
+        gradients: bool | str,
+        p_e,
+        R_e,
+        J,
+        H,
+        A,
+        dA,
+        w_b: float,
+        g_b,
+        w_r: float,
+        g_r,
+    ) -> TaskState:
+        """What each gradient mode hands out (:meth:`evaluate`), from either path's results: the
+        selected rows of J_e and dJ_e as views, grad w_r and dA only with every gradient."""
+        sel = self._sel
         if not gradients:
-            return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, points_J=J)
-        return TaskState(st.q, st, p_e, R_e, Je, A, w_b, w_r, g_b, None, H[0, :, self._sel], None, J, H)
+            return TaskState(st.q, st, p_e, R_e, J[0, sel], A, w_b, w_r, points_J=J)
+        if gradients is True:
+            return TaskState(st.q, st, p_e, R_e, J[0, sel], A, w_b, w_r, g_b, g_r, H[0, :, sel], dA, J, H)
+        return TaskState(st.q, st, p_e, R_e, J[0, sel], A, w_b, w_r, g_b, None, H[0, :, sel], None, J, H)
 
     def w_b_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         """w_b and its exact gradient alone: F_b's Jacobian and Hessian, nothing about F_e or A."""

@@ -92,7 +92,7 @@ def test_the_compiled_evaluation_gives_the_numpy_paths_bits(kin: Kinematics, lay
     assert _differences(task, _configs(kin, 300, seed=len(layout))) == {}
 
 
-def test_the_compiled_evaluation_is_not_a_copy_of_one_configuration(kin: Kinematics) -> None:
+def test_the_bit_comparison_catches_a_layout_with_the_wrong_w_b_link(kin: Kinematics) -> None:
     """The comparison above can fail: a task whose compiled layout names another link for w_b
     gives other numbers than its numpy twin."""
     task = TrackingTask(kin, ConstraintSet(LAYOUTS["thesis"]()))
