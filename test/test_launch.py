@@ -161,6 +161,64 @@ def test_launch_names_the_node_that_failed(ros_env: dict[str, str], tmp_path: Pa
     assert (tmp_path / "bag" / "metadata.yaml").is_file()
 
 
+def _processes_mentioning(text: str) -> list[int]:
+    """PIDs whose command line contains ``text`` (the nodes carry their params file's path)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if text.encode() in (d / "cmdline").read_bytes():
+                    pids.append(int(d.name))
+            except OSError:
+                pass
+    return pids
+
+
+@pytest.mark.timeout(180)
+def test_sigterm_stops_every_node_and_closes_the_bag(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """``kill`` (SIGTERM) of a running launch, twice: the supervisor stops the nodes in order as for
+    Ctrl-C and exits 143. Before, Python's default SIGTERM ended it at once and all four nodes went
+    on running, the controller still commanding the arm."""
+    import signal
+    import time
+
+    bag = tmp_path / "bag"
+    args = ["launch", "scleronomic", "--method", "kc", "--mode", "realtime", "--duration", "60"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "baxter_ctc.cli", *args, "--bag", str(bag)],
+        env=ros_env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 90.0
+        while not list(bag.glob("*.mcap")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the bag never appeared"
+            time.sleep(0.2)
+        time.sleep(3.0)  # the trajectory under way
+        assert len(_processes_mentioning(f"{bag}.launch/")) == 4
+        proc.send_signal(signal.SIGTERM)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)  # during the stop sequence: ignored, not a cut-short stop
+        out, err = proc.communicate(timeout=120)
+        left = _processes_mentioning(f"{bag}.launch/")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for pid in _processes_mentioning(f"{bag}.launch/"):  # no orphan outlives a failed test
+            os.kill(pid, signal.SIGKILL)
+    assert proc.returncode == 143, f"{out}\n{err}"
+    assert "terminated (SIGTERM)" in err
+    assert left == []
+    contents = read_bag(bag)  # closed: footer and metadata written, every message counted
+    assert contents.complete
+    assert contents.metadata_counts() == contents.message_counts()
+    assert contents.message_counts()["/joint_states"] > 100
+
+
 @pytest.fixture(scope="module")
 def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """baxter_ctc built and installed by colcon, the way a ROS workspace would."""

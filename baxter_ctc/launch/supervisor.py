@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +22,33 @@ from .processes import MODES, LaunchError, NodeProcess, ros_environment, start_n
 
 
 # == the run =====================================================================================
+class Terminated(Exception):
+    """SIGTERM or SIGHUP reached the supervisor: the nodes are stopped as for Ctrl-C."""
+
+
+#: the signals that end a run the way Ctrl-C does (Python's default for these ends the process at
+#: once, without the stop sequence: the four nodes went on running, the controller commanding)
+TERMINATING = (signal.SIGTERM, signal.SIGHUP)
+
+
+@contextmanager
+def _signals(handler: Any, signals: Sequence[signal.Signals]) -> Iterator[None]:
+    """``handler`` for ``signals`` while the block runs (main thread only, where Python delivers them)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, handler) for s in signals}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _raise_terminated(signum: int, _frame: Any) -> None:
+    raise Terminated(signal.Signals(signum).name)
+
+
 @dataclass
 class LaunchResult:
     plan: LaunchPlan
@@ -48,33 +78,40 @@ def run_launch(
     graph: RosGraph | None = None
     wall = 0.0
 
-    try:
-        for n in plan.nodes:
-            procs[n] = start_node(n, files[n], env, plan.launch_dir, ns_args)
-        (plan.launch_dir / "commands.txt").write_text(
-            "".join(f"{n}: {' '.join(procs[n].command)}\n" for n in plan.nodes)
-        )
-        say(
-            f"{plan.cfg.experiment.name}/{plan.method}, {plan.duration:g} s, {plan.mode}: started "
-            f"{', '.join(plan.nodes)} (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}; logs and params in {plan.launch_dir})"
-        )
-        graph = RosGraph(env, ns)
-        wait_until_wired(graph, lambda: _first_dead(procs, plan.nodes), plan.robot_model, plan.profile)
-        ok, message = graph.call_start()
-        if not ok:
-            raise LaunchError(f"controller did not start: {message}")
-        wall = _wait_for_controller(procs, plan.nodes, timeout)
-        rc = procs["controller"].returncode
-        if rc != 0:
-            failures.append(f"controller failed (exit code {rc}): {procs['controller'].last_stderr_line()}")
-    except LaunchError as exc:
-        failures.append(str(exc))
-    except KeyboardInterrupt:
-        failures.append("interrupted")
-    finally:
-        if graph is not None:
-            graph.close()
-        codes = _stop_in_order(procs, failures)
+    with _signals(_raise_terminated, TERMINATING):
+        try:
+            for n in plan.nodes:
+                procs[n] = start_node(n, files[n], env, plan.launch_dir, ns_args)
+            (plan.launch_dir / "commands.txt").write_text(
+                "".join(f"{n}: {' '.join(procs[n].command)}\n" for n in plan.nodes)
+            )
+            say(
+                f"{plan.cfg.experiment.name}/{plan.method}, {plan.duration:g} s, {plan.mode}: started "
+                f"{', '.join(plan.nodes)} (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}; logs and params in {plan.launch_dir})"
+            )
+            graph = RosGraph(env, ns)
+            wait_until_wired(graph, lambda: _first_dead(procs, plan.nodes), plan.robot_model, plan.profile)
+            ok, message = graph.call_start()
+            if not ok:
+                raise LaunchError(f"controller did not start: {message}")
+            wall = _wait_for_controller(procs, plan.nodes, timeout)
+            rc = procs["controller"].returncode
+            if rc != 0:
+                failures.append(
+                    f"controller failed (exit code {rc}): {procs['controller'].last_stderr_line()}"
+                )
+        except LaunchError as exc:
+            failures.append(str(exc))
+        except KeyboardInterrupt:
+            failures.append("interrupted")
+        except Terminated as exc:
+            failures.append(f"terminated ({exc})")
+        finally:
+            # a second Ctrl-C or kill must not cut the stop short (each node gets SIGINT, SIGTERM, SIGKILL)
+            with _signals(signal.SIG_IGN, (signal.SIGINT, *TERMINATING)):
+                if graph is not None:
+                    graph.close()
+                codes = _stop_in_order(procs, failures)
     return LaunchResult(plan, codes, failures, wall, env["ROS_DOMAIN_ID"])
 
 
@@ -132,7 +169,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
     for failure in result.failures:
         print(f"baxter-ctc launch: {failure}", file=sys.stderr)
     if not result.ok:
-        return 130 if result.failures == ["interrupted"] else 1
+        if result.failures == ["interrupted"]:
+            return 130
+        return 143 if len(result.failures) == 1 and result.failures[0].startswith("terminated") else 1
     print(f"bag {plan.bag_dir} ({result.wall_time:.1f} s wall)")
     try:
         if args.report:
