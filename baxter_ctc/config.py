@@ -28,6 +28,7 @@ from .model import RIGHT_ARM_JOINTS, share_dir
 from .schema import REQUIRED, Annotated, ConfigError, Each, build, describe, setting, to_dict
 from .sim import SimPhysics
 from .trajectories import SIGNALS, TRAJECTORIES, Thesis49
+from .tuning import TuningSection
 
 __all__ = [
     "ConfigError",
@@ -266,6 +267,7 @@ class ExperimentConfig:
     methods: Annotated[dict, Each(METHOD_SETTINGS)] = setting(
         {}, doc="settings per method (see the method tables)"
     )
+    tuning: TuningSection = field(default_factory=TuningSection)
     sim: SimSection = field(default_factory=SimSection)
     delay_compensation: Any = setting(
         "off",

@@ -23,6 +23,7 @@ from .predictor import StatePredictor
 from .servo_feedforward import ServoFeedforward
 from .task import TaskState, TrackingTask
 from .trajectories import Trajectory, make_trajectory
+from .tuning import tuned, tuned_params
 
 
 @dataclass
@@ -61,11 +62,20 @@ class CommandRateLimiter:
             None if a_max is None else np.broadcast_to(np.asarray(a_max, dtype=float) * T, (n,)).copy()
         )
         self.u_prev = np.zeros(n)
+        self.sent = np.zeros(n)  # what the servos last got (the plan plus any feed-forward)
         self.limited = 0  # periods in which the cap bound (a count for diagnostics)
 
     def reset(self, u: np.ndarray | None = None) -> None:
         """The command now in force (zero after a stop; the arm is taken to be at rest)."""
         self.u_prev = np.zeros(self.n) if u is None else np.asarray(u, dtype=float).copy()
+        self.sent = self.u_prev.copy()
+
+    def window(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """[lo, hi] narrowed to one allowed step from the last command sent, never beyond lo, hi:
+        the feed-forward's servo command keeps the rate limit too, not only the plan."""
+        if self.step_max is None:
+            return lo, hi
+        return np.clip(self.sent - self.step_max, lo, hi), np.clip(self.sent + self.step_max, lo, hi)
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
         if self.step_max is None:
@@ -148,8 +158,9 @@ class Controller:
     def __init__(
         self, cfg: ExperimentConfig, method: str | None = None, kinematics: Kinematics | None = None
     ):
-        self.cfg = cfg
         self.method_name = method or cfg.method
+        self.stated_cfg = cfg  # as given; self.cfg is it with the tuning profile applied
+        cfg = self.cfg = tuned(cfg, self.method_name)
         self.task = build_task(cfg, kinematics)
         kin = self.task.kinematics
         vmax = (
@@ -245,7 +256,8 @@ class Controller:
         return t >= self.duration - 1e-9
 
     def update_method_params(self, params) -> None:
-        self.method.update_params(params)
+        """Live settings (the node's ``ros2 param set``), under the run's tuning profile."""
+        self.method.update_params(tuned_params(self.stated_cfg, self.method_name, params))
 
     # -- constraint bookkeeping ---------------------------------------------------------------
     def v_d(self, t: float) -> np.ndarray:
@@ -433,7 +445,9 @@ class Controller:
         is fed forward (:class:`~baxter_ctc.servo_feedforward.ServoFeedforward`); a stop is sent as is."""
         if finished or not self.feedforward.gain:
             return u
-        return self.feedforward.command(q, u, v_prev, self.method.limit_bounds(q))
+        bounds = self.limiter.window(*self.method.limit_bounds(q))
+        self.limiter.sent = self.feedforward.command(q, u, v_prev, bounds)
+        return self.limiter.sent
 
     def fault_command(self) -> np.ndarray:
         """Zero velocity: what the controller sends when it cannot trust its inputs."""

@@ -15,6 +15,9 @@ controller:
     # constraint_names: [elbow_point]
     # constraints.elbow_point.feedback_gain: 0.0
     rate: 0.0                     # Hz; 0 = 1/T of the method, otherwise T := 1/rate
+    # auto: the thesis' gains at the method's own T; at a faster rate (100 Hz, 500 Hz, 1 kHz) the
+    # gains for that rate: half the error closed a period, soft start, servo feed-forward (README)
+    tuning.profile: auto          # | thesis | rate
     duration: 0.0                 # s; 0 = the experiment's
     joint_names: [right_s0, right_s1, right_e0, right_e1, right_w0, right_w1, right_w2]
     joint_states_topic: joint_states

@@ -31,3 +31,6 @@ controller:
     # The servo feed-forward models the sim's velocity servos (sim.kv, sim.armature), not the
     # firmware's: off here until a measured step response gives its gain.
     servo_feedforward: 0.0
+    # The thesis' gains at their per-period rule: `auto` would retune them for 100 Hz (half the
+    # error a period, the feed-forward on), which nobody has measured on the robot's delays.
+    tuning.profile: thesis

@@ -81,14 +81,7 @@ def test_peer_side_by_side(result: dict) -> None:
     assert peer["available"], peer.get("reason")
     names = [r["name"] for r in peer["runs"]]
     assert names == ["pink-daqp", "mink-daqp", "kc", "kc*"]
-    assert peer["tuned"] == {
-        "kc": [
-            "methods.kc.K_p=[500,500,500]",
-            "methods.kc.gain_period=0",
-            "manipulability.ramp_time=1",
-            "servo_feedforward=1",
-        ]
-    }
+    assert peer["tuned"] == {"kc": ["tuning.profile=rate"]}
     for r in peer["runs"]:
         assert "error" not in r, r.get("error")
         _positive_stats(r["step_time"])
@@ -96,8 +89,9 @@ def test_peer_side_by_side(result: dict) -> None:
         for k in ("rms_error", "constraint_rms_velocity_error", "W_r"):
             _positive(r[k])
     assert peer["setup"]["p0_difference_m"] < 1e-9  # the peers' FK anchors the same trajectory
-    # The side-by-side harness reproduces run_experiment: same samples, same accuracy figures.
-    ours, ref = peer["runs"][2], result["methods"][0]
+    # The side-by-side harness reproduces run_experiment: same samples, same accuracy figures (the
+    # kc* row is the default at 2 ms, tuning auto = rate, as item 2 runs it).
+    ours, ref = peer["runs"][3], result["methods"][0]
     assert ours["steps"] == ref["steps"]
     for k in ("rms_error", "max_error", "constraint_rms_velocity_error", "W_r"):
         assert ours[k] == pytest.approx(ref[k], rel=1e-9)
@@ -109,9 +103,9 @@ def test_peer_side_by_side(result: dict) -> None:
     mink_run = peer["runs"][1]
     assert mink_run["fallbacks"] == 0 and mink_run["constraint_rms_velocity_error"] < 1e-3
     assert "EqualityConstraintTask" in peer["setup"]["mink"]["doc"]
-    # dead-beat K_p = 1 / T instead of the thesis' K_p T_0 = 0.125-0.19 per period (62.5-94 1/s
-    # at 2 ms since the gains follow T, issue 12), and the manipulability term ramped in
-    assert peer["runs"][3]["rms_error"] < 0.8 * ours["rms_error"]
+    # K_p T = 1/2 instead of the thesis' K_p T_0 = 0.125-0.19 per period (the unstarred row,
+    # tuning.profile thesis), the manipulability term ramped in, the servos fed forward
+    assert ours["rms_error"] < 0.8 * peer["runs"][2]["rms_error"]
 
 
 def test_table(result: dict) -> None:

@@ -154,7 +154,7 @@ def test_the_rest_window_keeps_the_last_rest_time_of_still_readings() -> None:
 def _first_command(method: str, *overrides: str) -> np.ndarray:
     from baxter_ctc.bench.settings import _cfg
 
-    cfg = _cfg(method, 0.002, overrides)
+    cfg = _cfg(method, 0.002, ["tuning.profile=thesis", *overrides])  # the soft start by itself
     ctrl = Controller(cfg, method)
     return ctrl.step(np.asarray(cfg.initial_joint_angles, dtype=float), 0.0).u
 
@@ -187,10 +187,11 @@ def test_soft_start_at_zero_weight_is_the_minimum_norm_step(method: str) -> None
 
     q0 = np.asarray(load_experiment("scleronomic").initial_joint_angles, dtype=float)
     mn_overrides = [f"methods.{method}.{k}={v}" for k, v in registry()[method].MIN_NORM.items()]
-    mn = Controller(_cfg(method, 0.002, mn_overrides), method).step(q0, 0.0).u
-    ctrl = Controller(_cfg(method, 0.002), method)
+    thesis = "tuning.profile=thesis"  # the soft start by itself, not the rate profile's
+    mn = Controller(_cfg(method, 0.002, [thesis, *mn_overrides]), method).step(q0, 0.0).u
+    ctrl = Controller(_cfg(method, 0.002, [thesis]), method)
     full = ctrl.step(q0, 0.0).u
-    ctrl = Controller(_cfg(method, 0.002, ["manipulability.ramp_time=60"]), method)  # s = 3.3e-5
+    ctrl = Controller(_cfg(method, 0.002, [thesis, "manipulability.ramp_time=60"]), method)  # s = 3.3e-5
     ramped = ctrl.step(q0, 0.0).u
     assert np.linalg.norm(full - mn) > 1e-3
     print(
@@ -204,9 +205,8 @@ def test_soft_start_removes_the_start_transient() -> None:
     is most of the first 0.1 s' tip error; ramped in over 1 s it is gone (measured 30 -> 5 um)."""
     from baxter_ctc.bench.settings import _cfg
     from baxter_ctc.bench.side_by_side import LockstepRun, OursStepper, run_interleaved
-    from baxter_ctc.methods import registry
 
-    gains = registry()["kc"].fast_rate_overrides(0.002)
+    gains = ["tuning.profile=thesis", "methods.kc.K_p=[500,500,500]", "methods.kc.gain_period=0"]  # K_p T = 1
     rms = []
     for ramp in ("0", "1"):
         cfg = _cfg("kc", 0.002, [*gains, f"manipulability.ramp_time={ramp}"])

@@ -66,6 +66,8 @@ def test_invalid_parameters_exit_non_zero_naming_them(ros_env: dict[str, str], t
         "methods.kc.Kp": ({"methods.kc.Kp": 1.0}, None),  # a typo
         "trajectory": ({"trajectory": "{type: spiral_of_doom}"}, None),
         "rate": ({"rate": 20000.0}, None),
+        # at 500 Hz the rate profile replaces the soft start: a ramp given here would be ignored
+        "manipulability.ramp_time": ({"method": "kc", "rate": 500.0, "manipulability.ramp_time": 0.3}, None),
         "realtime_priority": ({"realtime_priority": -3}, None),
         "joint_names": ({"joint_names": ["right_s0", "right_s1"]}, None),
         "command_format": (
@@ -118,6 +120,26 @@ def test_live_parameters_are_validated(ros_env: dict[str, str], tmp_path: Path) 
         probe.close()
         stop_all(ctrl)
     assert "live update: methods.kc.k_b = 5.0" in stderr_text(ctrl)
+
+
+@pytest.mark.timeout(90)
+def test_live_gains_the_rate_profile_sets_are_refused(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """At 500 Hz (tuning auto = rate) K_p is the profile's: a live K_p would not act, so it is refused
+    naming the key and the profile; the manipulability gain stays live."""
+    ctrl = start("controller", {"method": "kc", "rate": 500.0, "auto_start": False}, ros_env, tmp_path)
+    probe = Probe(ros_env)
+    try:
+        req = SetParameters.Request()
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[5.0, 5.0, 5.0])
+        req.parameters = [ParameterMsg(name="methods.kc.K_p", value=value)]
+        owned = probe.call(SetParameters, "/controller/set_parameters", req).results[0]
+        assert not owned.successful and "methods.kc.K_p" in owned.reason, owned.reason
+        assert "tuning.profile auto" in owned.reason, owned.reason
+        assert _set(probe, "methods.kc.k_b", 5.0).successful
+        assert ctrl.returncode is None
+    finally:
+        probe.close()
+        stop_all(ctrl)
 
 
 @pytest.mark.timeout(90)

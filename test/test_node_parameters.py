@@ -210,6 +210,7 @@ def test_controller_dump_loads_again_with_the_same_configuration(
             "method": "qp",
             "auto_start": False,
             "rate": 100,
+            "tuning.profile": "thesis",  # k_1 stays live (auto at 100 Hz would set it)
             "methods.kc.K_p": [2, 3, 4],
         },
         ["-p", "trajectory:='{type: circle, radius: 0.02, period: 8.0}'"],
@@ -220,6 +221,7 @@ def test_controller_dump_loads_again_with_the_same_configuration(
     assert flat["robot.urdf"] == "" and flat["robot.velocity_limits"] == []
     assert flat["joint_names"] == []
     assert flat["experiment_file"] == "rheonomic" and flat["rate"] == 100.0
+    assert flat["tuning.profile"] == "thesis"
 
 
 @pytest.mark.timeout(180)

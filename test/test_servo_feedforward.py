@@ -13,11 +13,13 @@ from baxter_ctc.experiment import sim_settings
 from baxter_ctc.sim import BaxterSim
 
 T = 0.002
+#: the feed-forward by itself (the rate profile, the default at 2 ms, would set its gain)
+THESIS = "tuning.profile=thesis"
 
 
 def test_the_inertia_is_mujocos_at_the_arm_joints() -> None:
     """M(theta) + armature from Pinocchio is the sim's own mass matrix, so g = 1 inverts its servos."""
-    cfg = _cfg("kc", T, ["servo_feedforward=1"])
+    cfg = _cfg("kc", T, [THESIS, "servo_feedforward=1"])
     ff = Controller(cfg, "kc").feedforward
     sim = BaxterSim(sim_settings(cfg), cfg.initial_joint_angles)
     lim = sim.limits
@@ -32,7 +34,7 @@ def test_the_inertia_is_mujocos_at_the_arm_joints() -> None:
 
 
 def test_gain_zero_sends_the_plan_and_gain_one_the_model_torque() -> None:
-    cfg = _cfg("kc", T, ["servo_feedforward=1"])
+    cfg = _cfg("kc", T, [THESIS, "servo_feedforward=1"])
     ctrl = Controller(cfg, "kc")
     ff = ctrl.feedforward
     q = np.asarray(cfg.initial_joint_angles, dtype=float)
@@ -42,13 +44,13 @@ def test_gain_zero_sends_the_plan_and_gain_one_the_model_torque() -> None:
     kv = np.asarray(cfg.sim.kv)
     # kv (u - v) T is the torque impulse M (v - v_prev) of the planned change of speed
     np.testing.assert_allclose(kv * (u - v) * T, ff.inertia(q) @ (v - v_prev), rtol=1e-12)
-    off = Controller(_cfg("kc", T), "kc").feedforward
+    off = Controller(_cfg("kc", T, [THESIS]), "kc").feedforward
     assert off.command(q, v, v_prev, wide) is v
 
 
 def test_the_command_stays_within_the_planned_bounds() -> None:
     """A large change of plan next to an angle limit: the feed-forward is clipped, never past it."""
-    cfg = _cfg("kc", T, ["servo_feedforward=2"])
+    cfg = _cfg("kc", T, [THESIS, "servo_feedforward=2"])
     ctrl = Controller(cfg, "kc")
     lim = ctrl.method.limits
     q = np.asarray(cfg.initial_joint_angles, dtype=float)
@@ -64,7 +66,7 @@ def test_the_plan_is_unchanged_and_a_stop_is_not_fed_forward() -> None:
     """The feed-forward changes what the servos get, not what the method plans (v_c = A u_plan)."""
     runs = []
     for gain in ("0", "1"):
-        cfg = _cfg("kc", T, [f"servo_feedforward={gain}"])
+        cfg = _cfg("kc", T, [THESIS, f"servo_feedforward={gain}"])
         ctrl = Controller(cfg, "kc")
         ctrl.duration = 4 * T
         q = np.asarray(cfg.initial_joint_angles, dtype=float)
@@ -88,9 +90,8 @@ def test_the_feed_forward_cuts_both_errors_at_2_ms(method: str) -> None:
     """The bench's * set-up at 2 ms, 0.5 s: the servos' lag behind each change of plan is most of
     both errors (measured over 10 s: tip 0.55 -> 0.15 um, constraint 13-14 -> 0.7-0.9 um/s)."""
     base = [f"method={method}", *tuned_overrides(method, T)]
-    base = [o for o in base if not o.startswith("servo_feedforward")]
-    off = _errors(_cfg(method, T, [*base, "servo_feedforward=0"]), 0.5)
-    on = _errors(_cfg(method, T, [*base, "servo_feedforward=1"]), 0.5)
+    off = _errors(_cfg(method, T, [*base, "tuning.servo_feedforward=0"]), 0.5)
+    on = _errors(_cfg(method, T, [*base, "tuning.servo_feedforward=1"]), 0.5)
     print(
         f"\n{method}: tip {off[0] * 1e6:.3f} -> {on[0] * 1e6:.3f} um, A.qd {off[1] * 1e6:.2f} -> {on[1] * 1e6:.2f} um/s"
     )

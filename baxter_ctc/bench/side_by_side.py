@@ -11,7 +11,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..config import ExperimentConfig
-from .settings import FAST_T, BenchSettings, Progress, _cfg, _method, _run_summary, _version, timing_stats
+from .settings import FAST_T, BenchSettings, Progress, _cfg, _run_summary, _version, timing_stats
 
 # --------------------------------------------------------------------------------------------
 # 3. the peer: Pink, side by side in one lock-step harness
@@ -30,21 +30,13 @@ class Stepper(Protocol):
         """(u for [t, t + T), solve time in s, whether a fallback was used)."""
 
 
-#: the soft start of the * rows (``manipulability.ramp_time``, s)
-FAST_RAMP_TIME = 1.0
-
-
 def tuned_overrides(method: str, T: float) -> list[str]:
-    """Our methods set for the peer's period instead of the thesis' gains (names get a "*"):
-    each class's ``fast_rate_settings`` (dead-beat feedback, K_p = k_1 = 1 / T, SQP
-    settle_time 0, as Pink's FrameTask with gain 1), the manipulability term ramped in over
-    FAST_RAMP_TIME, as neither peer starts a null-space motion at full speed from rest, and the
-    sim's servos inverted by the feed-forward (``servo_feedforward`` 1)."""
-    return [
-        *_method(method).fast_rate_overrides(T),
-        f"manipulability.ramp_time={FAST_RAMP_TIME:g}",
-        "servo_feedforward=1",
-    ]
+    """Our methods with gains for the peer's period (names get a "*"): ``tuning.profile: rate``,
+    what the shipped controller config and the launcher run at that rate (:mod:`baxter_ctc.tuning`:
+    half the error closed each period, the secondary terms ramped in over 1 s, as neither peer
+    starts a null-space motion at full speed from rest, and the sim's servos inverted by the
+    feed-forward). The unstarred rows keep the thesis' per-period gains."""
+    return ["tuning.profile=rate"]
 
 
 class OursStepper:
@@ -232,7 +224,8 @@ def bench_peer(s: BenchSettings, T: float = FAST_T, progress: Progress | None = 
         )
     peers = [PEERS[k](_cfg(), T, solver=solver) for k in kinds for solver in s.peer_solvers]
     runs = [LockstepRun(_cfg(), p, s.peer_duration) for p in peers]
-    runs += [LockstepRun(_cfg(m, T), OursStepper(_cfg(m, T), m), s.peer_duration) for m in s.methods]
+    thesis = ["tuning.profile=thesis"]  # the unstarred rows: the thesis' per-period gains
+    runs += [LockstepRun(_cfg(m, T), OursStepper(_cfg(m, T, thesis), m), s.peer_duration) for m in s.methods]
     if s.peer_tuned:
         runs += [
             LockstepRun(

@@ -110,8 +110,8 @@ def _ros_targets(out: _Targets, runs: list[dict[str, Any]]) -> None:
 def _peer_targets(out: _Targets, ratios: dict[str, dict[str, dict[str, float]]]) -> None:
     for peer_name, by_method in ratios.items():
         for name, r in by_method.items():
-            if name.endswith("*"):  # the issue's ratios are for the shipped gains; * rows are extra
-                continue
+            if not name.endswith("*"):  # the issue's ratios are for the shipped gains at this T: the
+                continue  # * rows (tuning auto = rate); unstarred rows keep the thesis' rule
             keys = (("step_time_median", "step time median"), ("rms_error", "RMS tracking error"))
             if not name.startswith("kc"):
                 keys += (("constraint_rms_velocity_error", "RMS constraint velocity error"),)
@@ -164,8 +164,8 @@ def _peer_lines(peer: dict | None) -> list[str]:
         )
     if peer.get("tuned"):
         lines.append(
-            "   *: gains for T = {:g} ms instead of the thesis' ({})".format(
-                peer["T"] * 1e3, "; ".join(", ".join(v) for v in peer["tuned"].values())
+            "   *: the default at T = {:g} ms ({}; tuning auto); unstarred: tuning.profile=thesis".format(
+                peer["T"] * 1e3, "; ".join(sorted({", ".join(v) for v in peer["tuned"].values()}))
             )
         )
     lines.append(

@@ -9,7 +9,7 @@ bounded by the velocity limits and by the angle limits one period ahead
 
 Adding a method is one file in ``methods/``: subclass, declare ``Params`` with
 :func:`baxter_ctc.schema.setting`, state the per-method facts as class attributes (``thesis_T``,
-``gain_keys``, ``realtime``, ``closed_form``, :meth:`TrackingMethod.fast_rate_settings`) and
+``gain_keys``, ``realtime``, ``closed_form``, :meth:`TrackingMethod.rate_settings`) and
 decorate with :func:`register`. :func:`registry` imports every module of the package, so the
 method is then known to the experiment schema (``methods.<name>``), to every command line's
 ``--method`` (:func:`method_names`), to the reports, sweeps and the bench.
@@ -86,32 +86,19 @@ class TrackingMethod(ABC):
     closed_form: ClassVar[bool] = False
 
     @classmethod
-    def fast_rate_settings(cls, T: float) -> dict[str, Any]:
-        """Settings for a short period T instead of the thesis' gains (the bench's * rows).
-
-        The thesis' gains were chosen for 50 and 12 ms; at 2 ms they leave a lag of about
-        p_d'' T / (2 K_p). Feedback gains become 1 / T, dead-beat as the peers' FrameTask with
-        gain 1 (K_p T = 1, inside the bound K_p T < 2; measured at 2 ms with the soft start, 0.54
-        um RMS against 0.80 for 0.5 / T): by default a per-axis ``K_p`` among the settings (KC,
-        DLS); other methods override this.
+    def rate_settings(cls, T: float, fraction: float) -> dict[str, Any]:
+        """Feedback settings that close ``fraction`` c of the tracking error each period at T
+        (``tuning.profile: rate``; :mod:`baxter_ctc.tuning`): by default a per-axis ``K_p`` =
+        c / T among the settings (KC, DLS), given in 1/s; other methods override this.
         """
         names = {f.name for f in dataclasses.fields(cls.Params)}
         if "K_p" not in names:
             return {}
-        k = 1.0 / T
+        k = fraction / T
         out: dict[str, Any] = {"K_p": [k, k, k]}
         if "gain_period" in names:
             out["gain_period"] = 0  # the gain as given in 1/s, not rescaled from its stated period
         return out
-
-    @classmethod
-    def fast_rate_overrides(cls, T: float) -> list[str]:
-        """:meth:`fast_rate_settings` as ``--set`` overrides (``methods.kc.K_p=[250,250,250]``)."""
-
-        def text(v: Any) -> str:
-            return "[" + ",".join(f"{x:g}" for x in v) + "]" if isinstance(v, (list, tuple)) else f"{v:g}"
-
-        return [f"methods.{cls.name}.{k}={text(v)}" for k, v in cls.fast_rate_settings(T).items()]
 
     @classmethod
     def reference_T(cls) -> float:

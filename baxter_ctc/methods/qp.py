@@ -121,8 +121,8 @@ class QuadraticProgramming(TrackingMethod):
     MIN_NORM: ClassVar[dict] = {"alpha_b": 0.0, "alpha_r": 0.0}
 
     @classmethod
-    def fast_rate_settings(cls, T: float) -> dict:
-        return {"k_1": 1.0 / T, "gain_period": 0}
+    def rate_settings(cls, T: float, fraction: float) -> dict:
+        return {"k_1": fraction / T, "gain_period": 0}
 
     def needs_gradients(self) -> bool | str:
         if self.params.alpha_r:

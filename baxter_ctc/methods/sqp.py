@@ -215,8 +215,9 @@ class SequentialQuadraticProgramming(TrackingMethod):
     gain_keys = ("alpha",)
 
     @classmethod
-    def fast_rate_settings(cls, T: float) -> dict:
-        return {"settle_time": 0}  # dead-beat, as Pink's FrameTask with gain 1
+    def rate_settings(cls, T: float, fraction: float) -> dict:
+        # the prediction keeps 1 - T / tau_e of the error: tau_e = T / c (c = 1: dead-beat)
+        return {"settle_time": T / fraction}
 
     #: settings that turn the manipulability objective off: the minimum-norm baseline
     MIN_NORM: ClassVar[dict] = {"objective": "min_norm"}

@@ -26,6 +26,7 @@ from ..config import (
     unflatten,
 )
 from ..schema import ConfigError, FieldInfo, describe, to_dict
+from ..tuning import owned_keys
 from .common import ParameterError, one_line
 from .parameters import (
     declare_schema,
@@ -198,6 +199,13 @@ class ExperimentParamsMixin:
             changes[p.name] = from_ros(f, p.value)
         if not changes:
             return SetParametersResult(successful=True)
+        owned = sorted(owned_keys(self.cfg, self.method) & changes.keys())
+        if owned:
+            return SetParametersResult(
+                successful=False,
+                reason=f"{owned[0]} is set by tuning.profile {self.cfg.tuning.profile} at this rate "
+                "(tuning.feedback_fraction, tuning.ramp_time, tuning.servo_feedforward; fixed at start-up)",
+            )
         flat = dict(self._flat_effective)
         flat.update(changes)
         try:

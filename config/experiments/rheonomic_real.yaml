@@ -5,6 +5,8 @@ experiment:
   name: rheonomic_real
 delay_compensation: auto
 state_filter_time: 0.1         # s: low-pass on the predictor correction (encoder noise)
+tuning:
+  profile: thesis              # the thesis' robot gains at 100 Hz (auto would retune them for T = 10 ms)
 sim:
   plant: realistic
   seed: 0
