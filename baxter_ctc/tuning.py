@@ -35,7 +35,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from .schema import setting
+from .schema import ConfigError, setting
 
 if TYPE_CHECKING:
     from .config import ExperimentConfig
@@ -113,41 +113,42 @@ def tuned(cfg: ExperimentConfig, method: str) -> ExperimentConfig:
 
     A setting the profile replaces, given a value other than its default, is a ConfigError naming
     it: it would otherwise be silently ignored."""
-    params = cfg.method_params(method)
-    if not rate_profile_applies(cfg.tuning.profile, method, params.T):
+    replaced = _replaced_settings(cfg, method)
+    if not replaced:
         return cfg
-    _refuse_replaced_settings(cfg, method, params)
+    for key, (value, default) in replaced.items():
+        if value != default:
+            raise ConfigError(
+                f"{key}: {value} is replaced by tuning.profile {cfg.tuning.profile} at "
+                f"T = {cfg.method_params(method).T:g} s (the rate profile: tuning.feedback_fraction, "
+                "tuning.ramp_time, tuning.servo_feedforward); set those, or tuning.profile: thesis "
+                "to use this value"
+            )
     out = copy.copy(cfg)
-    out.methods = {**cfg.methods, method: tuned_params(cfg, method, params)}
+    out.methods = {**cfg.methods, method: tuned_params(cfg, method, cfg.method_params(method))}
     out.manipulability = dataclasses.replace(cfg.manipulability, ramp_time=cfg.tuning.ramp_time)
     out.servo_feedforward = cfg.tuning.servo_feedforward
     return out
 
 
-def _refuse_replaced_settings(cfg: ExperimentConfig, method: str, params: Any) -> None:
-    from .schema import ConfigError
-
-    defaults = type(params)()
-    given = {
-        f"methods.{method}.{k}": (getattr(params, k), getattr(defaults, k))
-        for k in rate_method_settings(method, params.T, 1.0)
-    }
-    given["manipulability.ramp_time"] = (cfg.manipulability.ramp_time, 0.0)
-    given["servo_feedforward"] = (cfg.servo_feedforward, 0.0)
-    for key, (value, default) in given.items():
-        if value != default:
-            raise ConfigError(
-                f"{key}: {value} is replaced by tuning.profile {cfg.tuning.profile} at T = {params.T:g} s "
-                f"(the rate profile: tuning.feedback_fraction, tuning.ramp_time, tuning.servo_feedforward); "
-                "set those, or tuning.profile: thesis to use this value"
-            )
-
-
 def owned_keys(cfg: ExperimentConfig, method: str) -> set[str]:
     """The dotted settings the rate profile sets for ``method`` (empty under the thesis profile):
     a live change of one of them would not act, so the node refuses it."""
+    return set(_replaced_settings(cfg, method))
+
+
+def _replaced_settings(cfg: ExperimentConfig, method: str) -> dict[str, tuple[Any, Any]]:
+    """Each setting the rate profile replaces for ``method``: key -> (value given, schema default);
+    empty when the profile does not apply."""
     params = cfg.method_params(method)
     if not rate_profile_applies(cfg.tuning.profile, method, params.T):
-        return set()
-    keys = {f"methods.{method}.{k}" for k in rate_method_settings(method, params.T, 1.0)}
-    return keys | {"manipulability.ramp_time", "servo_feedforward"}
+        return {}
+    method_defaults = type(params)()
+    out = {
+        f"methods.{method}.{k}": (getattr(params, k), getattr(method_defaults, k))
+        for k in rate_method_settings(method, params.T, 1.0)
+    }
+    out["manipulability.ramp_time"] = (cfg.manipulability.ramp_time, type(cfg.manipulability)().ramp_time)
+    top = {f.name: f.default for f in dataclasses.fields(cfg)}
+    out["servo_feedforward"] = (cfg.servo_feedforward, top["servo_feedforward"])
+    return out
