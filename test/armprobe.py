@@ -4,14 +4,17 @@ service calls, and the measures they take from what crosses DDS (commands, joint
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rosnodes import Probe, stamp_s, start, stderr_text
+from rosnodes import Probe, stamp_s, start, stderr_text, stop_all
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from baxter_ctc.config import RobotSection
@@ -36,6 +39,36 @@ def joint_state_msg(q: list[float], stamp_ns: int) -> JointState:
     msg.name = list(RIGHT_ARM_JOINTS)
     msg.position = [float(v) for v in q]
     return msg
+
+
+@contextmanager
+def kc_fed_by_probe(
+    env: dict[str, str], tmp_path: Path, stale_periods: float = 3.0
+) -> Iterator[tuple[Any, Probe, list, Any]]:
+    """KC at 100 Hz with the given stale limit, its joint states from the probe's publisher:
+    (controller, probe, the commands received, the state publisher); both stopped at the end."""
+    ctrl = start("controller", {**KC, "stale_timeout_periods": stale_periods}, env, tmp_path)
+    probe = Probe(env)
+    try:
+        cmds = probe.subscribe(Float64MultiArray, CMD)
+        pub = probe.publisher(JointState, "/joint_states")
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 60, alive=[ctrl])
+        yield ctrl, probe, cmds, pub
+    finally:
+        probe.close()
+        stop_all(ctrl)
+
+
+def stream_states(probe: Probe, pub: Any, seconds: float, ahead_ns: int = 0) -> float:
+    """Publish fresh states at Q0 every 4 ms for ``seconds`` (stamps ``ahead_ns`` ahead of now);
+    the wall time of the last one."""
+    t_last = time.time()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pub.publish(joint_state_msg(Q0, time.time_ns() + ahead_ns))
+        t_last = time.time()
+        probe.spin(0.004)
+    return t_last
 
 
 def command_steps(cmds: list[tuple[float, Any]]) -> list[tuple[float, np.ndarray]]:

@@ -145,10 +145,15 @@ def test_live_gains_the_rate_profile_sets_are_refused(ros_env: dict[str, str], t
 @pytest.mark.timeout(90)
 def test_stale_joint_states_give_zero_velocity(ros_env: dict[str, str], tmp_path: Path) -> None:
     """It picks its joints out of a whole-robot JointState; old states mean zero velocity and a
-    warning; fresh states resume the trajectory."""
+    warning; fresh states resume the trajectory.
+
+    The limit is 10 periods (0.2 s) against states 1 s old. With 3 periods (60 ms) the CI run of
+    d4e4cc6 saw a zero in the fresh phase: a pause of this probe or of the controller longer than
+    the limit, which rightly stops the arm (test_node_safety's whole-machine stall test), but
+    is not what this test is about."""
     ctrl = start(
         "controller",
-        {"method": "kc", "rate": 50.0, "stale_timeout_periods": 3.0, "duration": 30.0},
+        {"method": "kc", "rate": 50.0, "stale_timeout_periods": 10.0, "duration": 30.0},
         ros_env,
         tmp_path,
     )

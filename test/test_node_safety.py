@@ -25,10 +25,12 @@ from armprobe import (
     call_trigger,
     command_steps,
     joint_state_msg,
+    kc_fed_by_probe,
     log_time,
     quiet_after,
     realtime_pair,
     reference_jump,
+    stream_states,
     trigger_client,
     warnings_of,
     worst_step_ratio,
@@ -50,22 +52,9 @@ def test_skewed_stamps_then_silence_stop_within_three_periods(
 ) -> None:
     """Stamps 5 s ahead hide nothing: the receipt time on the controller's clock shows the silence.
     The skew is logged once; the silence gives one warning and zeros within 3 T + 20 ms."""
-    ctrl = start("controller", {**KC, "stale_timeout_periods": 3.0}, ros_env, tmp_path)
-    probe = Probe(ros_env)
-    try:
-        cmds = probe.subscribe(Float64MultiArray, CMD)
-        pub = probe.publisher(JointState, "/joint_states")
-        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 60, alive=[ctrl])
-        t_last = 0.0
-        end = time.monotonic() + 2.0
-        while time.monotonic() < end:
-            pub.publish(joint_state_msg(Q0, time.time_ns() + 5_000_000_000))
-            t_last = time.time()
-            probe.spin(0.004)
+    with kc_fed_by_probe(ros_env, tmp_path) as (ctrl, probe, cmds, pub):
+        t_last = stream_states(probe, pub, 2.0, ahead_ns=5_000_000_000)
         probe.spin(0.5)
-    finally:
-        probe.close()
-        stop_all(ctrl)
     running = [t for t, m in cmds if np.any(m.data) and t < t_last]
     assert len(running) > 50, "skewed (but live) stamps must still run the trajectory"
     after = [(t, np.asarray(m.data)) for t, m in cmds if t > t_last]
@@ -85,6 +74,38 @@ def test_skewed_stamps_then_silence_stop_within_three_periods(
         f"{(zero[0] - t_last) * 1e3:.1f} ms after (limit {(3 * T + 0.02) * 1e3:.0f} ms)"
     )
     assert delay <= 3 * T + 0.02
+
+
+@pytest.mark.timeout(120)
+def test_a_stall_of_the_whole_machine_stops_the_arm_then_ramps_back(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """The controller and its state source pause together for 0.3 s (SIGSTOP of the controller,
+    the probe silent), as a stalled host or a throttled container pauses both; the source resumes
+    10 ms after the controller. The controller cannot tell that from a dead stream when it wakes:
+    zero velocity at the probe within the stale limit (3 T) + 30 ms of its wake-up, then, on the
+    new states, the trajectory again, ramped from rest (no step above max_acceleration x T).
+
+    Chosen over a grace for the states queued behind the wake-up: that grace kept the arm moving
+    through such stalls, but then chased the lost time at the rate profile's gains (2 of 3
+    realtime KC runs at 500 Hz degraded, max error 44 and 60 mm, against 0 of 4 without it)."""
+    with kc_fed_by_probe(ros_env, tmp_path) as (ctrl, probe, cmds, pub):
+        stream_states(probe, pub, 1.5)
+        ctrl.popen.send_signal(signal.SIGSTOP)
+        time.sleep(0.3)
+        ctrl.popen.send_signal(signal.SIGCONT)
+        t_cont = time.time()
+        time.sleep(0.01)
+        stream_states(probe, pub, 1.0)
+    err = stderr_text(ctrl)
+    zeros = [t for t, m in cmds if t > t_cont and not np.any(m.data)]
+    assert zeros, ("no zero velocity after the stall", err[-3000:])
+    print(f"\nzero velocity received {(zeros[0] - t_cont) * 1e3:.1f} ms after the wake-up")
+    assert zeros[0] - t_cont <= 3 * T + 0.03
+    after = [(t, m) for t, m in cmds if t >= zeros[0]]
+    steps = command_steps(after)
+    assert len(steps) > 50, ("the trajectory did not resume on the new states", err[-3000:])
+    assert worst_step_ratio(steps) <= 1.0 + 1e-9, around_worst(after, steps)
 
 
 @pytest.mark.timeout(150)
