@@ -153,11 +153,20 @@ def test_resume_waits_for_the_conflict_to_end(
         extra = probe.publisher(JointState, "/joint_states")
         assert probe.spin_until(lambda: warnings_of(log, "controller", "publishers on /joint_states"), 5.0)
         t_warn = time.time()
+        if not hold_on_conflict:
+            # counted until there are 20 (a hold sends none at all): a fixed 0.5 s window fell short
+            # on a loaded CI machine (13 moving commands received), where stale periods send zeros too
+            def moving() -> int:
+                return sum(bool(np.any(m.data)) for t, m in cmds if t > t_warn + 0.05)
+
+            assert probe.spin_until(lambda: moving() > 20, 10.0, alive=[sim, ctrl]), (
+                f"warn only: the run goes on ({moving()} moving commands in 10 s)",
+                stderr_text(ctrl)[-3000:],
+            )
+            assert "holding (zero velocity)" not in stderr_text(ctrl)
+            return
         probe.spin(0.5)
         during = [np.asarray(m.data) for t, m in cmds if t > t_warn + 0.05]
-        if not hold_on_conflict:
-            assert sum(np.any(u) for u in during) > 20, "warn only: the run goes on"
-            return
         assert during and not any(np.any(u) for u in during)
         refused = call_trigger(probe, resume)
         assert not refused.success and "cannot resume" in refused.message, refused.message
