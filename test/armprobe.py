@@ -101,15 +101,20 @@ def log_time(line: str) -> float:
 
 
 def reference_jump(desired: list[tuple[float, Any]], t_before: float, t_after: float) -> float:
-    """|p_d| change from the last step before t_before to the first after t_after (receipt times).
+    """|p_d| change from the last step before t_before to the first after t_after, by the steps'
+    stamps (the wall time of the state each step used in realtime), not by their receipt: a
+    loaded probe receives steps late, so the last one received before t_before may be one from
+    well before (our reading of a 12.7 mm "jump" in one fresh-clone CI run, about 180 ms of this
+    trajectory's motion at its top speed).
 
     A trajectory clock that ran on through a 1 s pause would move p_d by tens of mm here (4 s
     period, 45 mm amplitude); a paused one by about one period's worth (< 1 mm).
     """
-    before = [m.point for t, m in desired if t < t_before]
-    after = [m.point for t, m in desired if t > t_after]
+    before = [(stamp_s(m), m.point) for _, m in desired if stamp_s(m) < t_before]
+    after = [(stamp_s(m), m.point) for _, m in desired if stamp_s(m) > t_after]
     assert before and after, "no reference on one side of the pause"
-    a, b = before[-1], after[0]
+    a = max(before, key=lambda sp: sp[0])[1]
+    b = min(after, key=lambda sp: sp[0])[1]
     return float(np.linalg.norm([b.x - a.x, b.y - a.y, b.z - a.z]))
 
 

@@ -134,7 +134,7 @@ def test_sim_stall_resumes_without_a_lurch(ros_env: dict[str, str], tmp_path: Pa
     resumed = [d for t, d in steps if t > t_cont]
     assert len(resumed) > 50, ("too few steps after the resume", stderr_text(ctrl)[-3000:])
     worst, worst_resume = worst_step_ratio(steps), worst_step_ratio([(0.0, d) for d in resumed])
-    jump = reference_jump(desired, t_stop + 0.5, t_cont)  # the last steps before come in late
+    jump = reference_jump(desired, t_stop, t_cont)  # by stamp: no state is stamped in the stall
     after = [np.linalg.norm([m.vector.x, m.vector.y, m.vector.z]) for t, m in errors if t > t_cont]
     print(
         f"\nlargest command step / (max_acceleration T): {worst:.3f} overall, {worst_resume:.3f} "
