@@ -23,12 +23,44 @@ import numpy as np
 
 __all__ = [
     "constrained_manipulability_gradient_3",
+    "forward_kinematics_into",
     "manipulability_gradient_3",
     "manipulability_hessian_3",
     "point_derivatives_into",
     "rows_and_derivatives_into",
     "task_into",
 ]
+
+
+@numba.njit(cache=True, nogil=True)
+def forward_kinematics_into(
+    q: np.ndarray, C: np.ndarray, R: np.ndarray, o: np.ndarray, z: np.ndarray
+) -> None:
+    """R (n, 3, 3), o (n, 3) and z (n, 3) of F_1 .. F_n in F0 for a serial chain of revolute joints
+    about their own z axes: F_i = F_(i-1) X_i Rz(theta_i), X_i the fixed placement of joint i in
+    F_(i-1) (F_0 = base), given as C[i] = (rotation row-major, translation), 12 numbers.
+
+    Pinocchio's forwardKinematics composes the same products; called from Python it is cheap, but
+    copying its n placements out costs three times as much again (issue 12's profile), so the
+    chain is composed here straight into the state's own arrays (agreement: test_kinematics).
+    """
+    n = q.shape[0]
+    for i in range(n):
+        c, s = np.cos(q[i]), np.sin(q[i])
+        for r in range(3):
+            if i == 0:
+                a0, a1, a2 = C[0, 3 * r], C[0, 3 * r + 1], C[0, 3 * r + 2]
+                o[0, r] = C[0, 9 + r]
+            else:  # row r of R_(i-1) X_i's rotation, and o_(i-1) + R_(i-1) t_i
+                P0, P1, P2 = R[i - 1, r, 0], R[i - 1, r, 1], R[i - 1, r, 2]
+                o[i, r] = o[i - 1, r] + P0 * C[i, 9] + P1 * C[i, 10] + P2 * C[i, 11]
+                a0 = P0 * C[i, 0] + P1 * C[i, 3] + P2 * C[i, 6]
+                a1 = P0 * C[i, 1] + P1 * C[i, 4] + P2 * C[i, 7]
+                a2 = P0 * C[i, 2] + P1 * C[i, 5] + P2 * C[i, 8]
+            R[i, r, 0] = a0 * c + a1 * s  # times Rz(theta_i): columns (c x + s y, c y - s x, z)
+            R[i, r, 1] = a1 * c - a0 * s
+            R[i, r, 2] = a2
+            z[i, r] = a2
 
 
 @numba.njit(cache=True, nogil=True)
@@ -301,22 +333,53 @@ def _item_rows(R, Dl, Da, link, body):
 
 
 @numba.njit(cache=True, nogil=True)
-def task_into(R, o, z, ee, b, links, offsets, items, Dl, Da, mode, singular, J, H, A, dA):
-    """The whole position-only task evaluation (TrackingTask.evaluate_state) in one compiled call,
-    for holonomic constraints: p_e, R_e, J and H of the points, A (and dA), w_b (and its
-    gradient) and w_r (and its gradient when ``mode`` is ALL_GRADIENTS).
+def task_into(
+    place,
+    q,
+    chain,
+    R,
+    o,
+    z,
+    ke,
+    te,
+    Re,
+    b,
+    links,
+    offsets,
+    items,
+    Dl,
+    Da,
+    mode,
+    singular,
+    J,
+    H,
+    A,
+    dA,
+    p_e,
+    R_e,
+    g_b_out,
+    g_r_out,
+):
+    """The whole position-only task evaluation (TrackingTask.evaluate) in one compiled call, for
+    holonomic constraints: the joint frames at q when ``place`` (else R, o, z are already
+    placed), p_e, R_e, J and H of the points, A (and dA), w_b (and its gradient) and w_r (and
+    its gradient when ``mode`` is ALL_GRADIENTS).
 
     Each step is the numpy path's own operation (np.dot where it used @, the same kernels where it
     called them), so the numbers are the same; what goes is the per-call cost of a dozen numpy and
-    kernel calls. ``ee``: (link, translation (3,), rotation (3, 3)) of F_e. ``items``: (I, 4) rows
-    of (link, body frame, first row, rows with a rotation part) per constraint. Returns (p_e, R_e,
-    w_b, grad w_b, w_r, grad w_r, w_r done); w_r is not done (the caller's pseudo-inverse path)
-    for more than one constraint row or a zero row.
+    kernel calls, and of handing new arrays back to Python (results go into the caller's arrays).
+    ``ke, te, Re``: link, translation (3,) and rotation (3, 3) of F_e. ``items``: (I, 4) rows of
+    (link, body frame, first row, rows with a rotation part) per constraint. Outputs p_e (3,),
+    R_e (3, 3), grad w_b (n,) and grad w_r (n,), the gradients left alone where the mode computes
+    none. Arguments are flat, not tuples: a tuple costs numba's dispatch more than its items
+    passed one by one. Returns (w_b, w_r, w_r done); w_r is not done (the caller's pseudo-inverse
+    path) for more than one constraint row or a zero row.
     """
-    ke, te, Re = ee
+    if place:
+        forward_kinematics_into(q, chain, R, o, z)
     n = z.shape[0]
-    p_e = o[ke - 1] + np.dot(R[ke - 1], te)
-    R_e = np.dot(R[ke - 1], Re)
+    p_e[:] = o[ke - 1] + np.dot(R[ke - 1], te)
+    R_e[:] = np.dot(R[ke - 1], Re)
     P = np.empty((links.shape[0], 3))  # the points: F_e, F_b's origin, each constrained point
     P[0] = p_e
     P[1] = o[b - 1]
@@ -354,7 +417,11 @@ def task_into(R, o, z, ee, b, links, offsets, items, Dl, Da, mode, singular, J, 
             done, w_r, g_r = constrained_manipulability_gradient_3(
                 Je, np.empty((0, 3, n)), A, np.empty((0, m, n)), singular
             )
-    return p_e, R_e, w_b, g_b, w_r, g_r, done
+    for i in range(g_b.shape[0]):  # none where the mode computes no gradient
+        g_b_out[i] = g_b[i]
+    for i in range(g_r.shape[0]):
+        g_r_out[i] = g_r[i]
+    return w_b, w_r, done
 
 
 def warm_task(task, q: np.ndarray) -> None:

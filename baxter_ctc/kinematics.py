@@ -1,8 +1,11 @@
 """Forward kinematics, geometric Jacobians and their derivatives for a serial revolute chain.
 
-Pinocchio's ``forwardKinematics`` places the joint frames F_1 .. F_n (one C++ call), and all n
-placements are copied out of its data in one numpy copy (:class:`Kinematics` keeps a strided view
-of them). Every Jacobian here is then built from the joint origins o_j and axes z_j in F0,
+Pinocchio reads the URDF; the joint frames F_1 .. F_n are then placed by one compiled pass over
+its fixed joint placements (:func:`baxter_ctc.kernels.forward_kinematics_into`), straight into the
+state's arrays. Pinocchio's own pass costs about 1 us from Python, but copying its n placements
+out cost 3 us more; the compiled pass needs no copy, and in the task's one compiled call
+(:meth:`baxter_ctc.task.TrackingTask.evaluate`) no call of its own. Every Jacobian here is then
+built from the joint origins o_j and axes z_j in F0,
 v_j = z_j x (p - o_j), which also gives the kinematic Hessian in closed form, so the
 manipulability gradients are exact rather than finite differences.
 
@@ -22,9 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels import point_derivatives_into
+from .kernels import forward_kinematics_into, point_derivatives_into
 from .model import RIGHT_ARM_JOINTS, RIGHT_ARM_LINKS, JointLimits, build_pinocchio_model, read_limits
 
+_empty = np.empty
 _NEXT = np.array([1, 2, 0])
 _PREV = np.array([2, 0, 1])
 
@@ -206,7 +210,6 @@ class Kinematics:
 
         self._pin = pin
         self.model = build_pinocchio_model(urdf_path)
-        self.data = self.model.createData()
         self.joint_names = tuple(joints)
         self.link_names = tuple(links)
         self.n = len(joints)
@@ -218,9 +221,19 @@ class Kinematics:
         for j in self._joint_ids:  # the Jacobians below take each joint axis as its frame's z
             if self.model.joints[j].shortname() != "JointModelRZ":
                 raise ValueError(f"joint {self.model.names[j]!r}: expected a revolute joint about its z axis")
+            if self.model.parents[j] != j - 1:
+                raise ValueError(
+                    f"joint {self.model.names[j]!r}: expected the chain's previous joint as parent"
+                )
         self.limits: JointLimits = read_limits(urdf_path, joints)
         self.end_effector = self.attached_frame(end_effector)
-        self._placements = _placement_view(pin, self.model, self.data, self.n)
+        #: each joint's fixed placement in its parent's frame, (rotation row-major, translation)
+        self._chain = np.array(
+            [
+                np.concatenate((X.rotation.ravel(), X.translation))
+                for X in (self.model.jointPlacements[j] for j in self._joint_ids)
+            ]
+        )
 
     def attached_frame(self, name: str, offset: Sequence[float] = (0.0, 0.0, 0.0)) -> AttachedFrame:
         """Resolve a URDF link name (or F_k as an int) to (k, fixed offset), plus an extra offset."""
@@ -241,65 +254,26 @@ class Kinematics:
         return AttachedFrame(k, R, p + R @ off)
 
     def state(self, q: np.ndarray) -> KinematicState:
-        """Place every joint frame at q (rad, chain order): one Pinocchio pass, two copies."""
+        """Place every joint frame at q (rad, chain order): one compiled pass
+        (:func:`baxter_ctc.kernels.forward_kinematics_into`) into the state's own arrays."""
+        st = self.unplaced_state(q)
+        forward_kinematics_into(st.q, self._chain, st.R, st.o, st.z)
+        return st
+
+    def unplaced_state(self, q: np.ndarray) -> KinematicState:
+        """The state of q with its arrays allocated but not filled, for a compiled caller that
+        places the frames itself (TrackingTask.evaluate, with ``chain``); q is checked here."""
         q = np.asarray(q, dtype=float)
-        if q.shape != (self.n,):
-            raise ValueError(f"expected {self.n} joint angles, got shape {q.shape}")
-        self._pin.forwardKinematics(self.model, self.data, q)
-        return self._placements(q)
+        n = self.n
+        if q.shape != (n,):
+            raise ValueError(f"expected {n} joint angles, got shape {q.shape}")
+        return KinematicState(q, _empty((n, 3, 3)), _empty((n, 3)), _empty((n, 3)))
+
+    @property
+    def chain(self) -> np.ndarray:
+        """Each joint's fixed placement in its parent's frame, (n, 12): rotation row-major, then
+        translation (forward_kinematics_into's C)."""
+        return self._chain
 
     def end_effector_position(self, q: np.ndarray) -> np.ndarray:
         return self.state(q).pose(self.end_effector)[0]
-
-
-def _placement_view(pin, model, data, n: int):
-    """A function q -> KinematicState reading data.oMi[1..n] after a forward pass.
-
-    Pinocchio keeps the placements in one std::vector of SE3 (rotation column-major, then
-    translation: 12 doubles each), and eigenpy hands out views of them. Strided views over all
-    n make the read-out two copies (rotations, origins) instead of 2n Python attribute reads; they
-    are checked against the element views here, and the element-by-element copy is the fallback
-    if the layout differs.
-    """
-    refs = data.oMi.tolist()[1 : n + 1]
-    rot, trans = refs[0].rotation, refs[0].translation
-    stride = (
-        refs[1].rotation.__array_interface__["data"][0] - rot.__array_interface__["data"][0] if n > 1 else 96
-    )
-    block = np.lib.stride_tricks.as_strided(rot, shape=(n, 12), strides=(stride, 8), writeable=False)
-    layout_ok = (
-        rot.strides == (8, 24)
-        and stride >= 96
-        and trans.__array_interface__["data"][0] - rot.__array_interface__["data"][0] == 72
-    )
-
-    # R[i, r, c] = rotation i's entry (r, c), stored column-major: the copy of this view is
-    # row-major (n, 3, 3) in one call; the origins likewise
-    R_view = np.lib.stride_tricks.as_strided(rot, shape=(n, 3, 3), strides=(stride, 8, 24), writeable=False)
-    o_view = np.lib.stride_tricks.as_strided(trans, shape=(n, 3), strides=(stride, 8), writeable=False)
-
-    def strided(q: np.ndarray) -> KinematicState:
-        R = R_view.copy()
-        return KinematicState(q, R, o_view.copy(), R[:, :, 2])
-
-    def elementwise(q: np.ndarray) -> KinematicState:
-        R = np.empty((n, 3, 3))
-        o = np.empty((n, 3))
-        for i, M in enumerate(refs):
-            R[i] = M.rotation
-            o[i] = M.translation
-        return KinematicState(q, R, o)
-
-    if layout_ok:  # the view must show exactly what the elements hold, at a pose of distinct frames
-        pin.forwardKinematics(model, data, np.linspace(0.1, 0.7, n))
-        probe = np.array([[M.rotation.ravel(order="F").tolist() + M.translation.tolist()] for M in refs])
-        layout_ok = bool(np.array_equal(block, probe[:, 0]))
-    if layout_ok:
-        layout_ok = bool(
-            np.array_equal(R_view, probe[:, 0, :9].reshape(n, 3, 3).transpose(0, 2, 1))
-            and np.array_equal(o_view, probe[:, 0, 9:])
-        )
-    keep = (refs, rot, trans, block, R_view, o_view)  # valid while data lives; held with it
-    fn = strided if layout_ok else elementwise
-    fn.views = keep  # type: ignore[attr-defined]
-    return fn

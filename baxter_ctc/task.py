@@ -23,6 +23,7 @@ from .manipulability import (
     manipulability_and_gradient,
 )
 
+_GRADIENT_MODES = (True, False, "w_b")
 _NO_DA = np.empty((0, 0, 0))  # task_into's "no dA" (values or grad w_b alone)
 
 #: Rows of a 6-D twist kept by the selection S: position-only S = [I3 0], or the full pose.
@@ -80,6 +81,9 @@ class TrackingTask:
         self._links = tuple([kinematics.end_effector.link, self.b] + self.constraints.links)
         self._offsets = self.constraints.offsets
         self._compiled = self._compiled_layout()
+        self._chain = kinematics.chain
+        #: task_into's output for a gradient a mode does not hand out: written, never read
+        self._discard = np.empty(self.n)
 
     def _compiled_layout(self) -> tuple | None:
         """The constant arguments of :func:`baxter_ctc.kernels.task_into`, or None where the numpy
@@ -96,13 +100,10 @@ class TrackingTask:
             Dl.append(dl)
             Da.append(np.zeros_like(dl) if da is None else da)
             r0 += dl.shape[0]
-        frame = (
+        return (
             ee.link,
             np.ascontiguousarray(ee.translation, float),
             np.ascontiguousarray(ee.rotation, float),
-        )
-        return (
-            frame,
             self.b,
             np.array(self._links, dtype=np.int64),
             np.array(self._offsets, dtype=float).reshape(-1, 3),
@@ -115,8 +116,9 @@ class TrackingTask:
         """The task at q. ``gradients``: True for grad w_b and grad w_r (with dJ_e and dA), "w_b"
         for grad w_b alone (grad_w_r and dA stay None: a method whose w_r weight is zero skips
         their cost), False for none."""
-        st = self.kinematics.state(q)
-        return self.evaluate_state(st, gradients)
+        if self._compiled is None or gradients not in _GRADIENT_MODES:
+            return self.evaluate_state(self.kinematics.state(q), gradients)  # (which refuses a bad mode)
+        return self._evaluate_compiled(self.kinematics.unplaced_state(q), gradients, place=True)
 
     def _points(self, st: KinematicState, p_e: np.ndarray) -> np.ndarray:
         """F_e, the origin of F_b and every constrained point, (K, 3)."""
@@ -128,10 +130,10 @@ class TrackingTask:
         return P
 
     def evaluate_state(self, st: KinematicState, gradients: bool | str = True) -> TaskState:
-        if gradients not in (True, False, "w_b"):
+        if gradients not in _GRADIENT_MODES:
             raise ValueError(f"gradients: expected True, False or 'w_b', got {gradients!r}")
         if self._compiled is not None:
-            return self._evaluate_compiled(st, gradients)
+            return self._evaluate_compiled(st, gradients, place=False)
         sel = self._sel
         p_e, R_e = st.pose(self.kinematics.end_effector)
         # F_e, the origin of F_b and every constrained point in one pass.
@@ -151,18 +153,37 @@ class TrackingTask:
                 w_b = manipulability(Jb)
         return self._state(st, gradients, p_e, R_e, J, H, A, dA, w_b, g_b, w_r, g_r)
 
-    def _evaluate_compiled(self, st: KinematicState, gradients: bool | str) -> TaskState:
+    def _evaluate_compiled(self, st: KinematicState, gradients: bool | str, place: bool) -> TaskState:
         """:meth:`evaluate_state` as one compiled call (the same operations, so the same numbers:
-        ``test_task``), with the numpy pseudo-inverse path for w_r where the kernel leaves it."""
-        n, m, K = self.n, self.m, len(self._links)
-        mode = ALL_GRADIENTS if gradients is True else (W_B_GRADIENT if gradients else VALUES)
-        J = np.empty((K, 6, n))
-        H = np.empty((K, n, 6, n)) if gradients else NO_HESSIANS
-        A = np.empty((m, n))
-        dA = np.empty((n, m, n)) if gradients is True else _NO_DA
+        ``test_task``), with the numpy pseudo-inverse path for w_r where the kernel leaves it;
+        ``place``: the call also places st's frames (an unplaced state from :meth:`evaluate`)."""
+        empty, n, m, K = np.empty, self.n, self.m, len(self._links)
+        if gradients is True:
+            mode, H, dA, g_b, g_r = ALL_GRADIENTS, empty((K, n, 6, n)), empty((n, m, n)), empty(n), empty(n)
+        elif gradients:
+            mode, H, dA, g_b, g_r = W_B_GRADIENT, empty((K, n, 6, n)), _NO_DA, empty(n), self._discard
+        else:
+            mode, H, dA, g_b, g_r = VALUES, NO_HESSIANS, _NO_DA, self._discard, self._discard
+        J, A, p_e, R_e = empty((K, 6, n)), empty((m, n)), empty(3), empty((3, 3))
         layout = self._compiled  # F_e, b, the links, offsets and rows: constants of the task
-        p_e, R_e, w_b, g_b, w_r, g_r, done = task_into(
-            st.R, st.o, st.z, *layout, mode, SINGULAR_W, J, H, A, dA
+        w_b, w_r, done = task_into(
+            place,
+            st.q,
+            self._chain,
+            st.R,
+            st.o,
+            st.z,
+            *layout,
+            mode,
+            SINGULAR_W,
+            J,
+            H,
+            A,
+            dA,
+            p_e,
+            R_e,
+            g_b,
+            g_r,
         )
         if not done:
             Je = J[0, self._sel]

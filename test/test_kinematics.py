@@ -71,6 +71,48 @@ def test_body_jacobian_equals_adjoint_of_link_body_jacobian(kin):
     np.testing.assert_allclose(Phi @ Jb, Jc, atol=1e-12)
 
 
+def test_state_places_every_frame_where_pinocchio_does(kin):
+    """The compiled chain against Pinocchio's own forwardKinematics, at random angles in range
+    and at angles out of it (its placements are the reference the kernel replaced)."""
+    import pinocchio as pin
+
+    rng = np.random.default_rng(11)
+    data = kin.model.createData()
+    span = kin.limits.upper - kin.limits.lower
+    for _ in range(200):
+        q = rng.uniform(kin.limits.lower - span, kin.limits.upper + span)
+        st = kin.state(q)
+        pin.forwardKinematics(kin.model, data, q)
+        R = np.array([data.oMi[i].rotation for i in range(1, kin.n + 1)])
+        o = np.array([data.oMi[i].translation for i in range(1, kin.n + 1)])
+        np.testing.assert_allclose(st.R, R, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(st.o, o, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(st.z, st.R[:, :, 2])
+
+
+def test_states_own_their_arrays(kin):
+    """A state stays what it was when later states are placed (a method holds several)."""
+    a = kin.state(np.full(7, 0.2))
+    R, o = a.R.copy(), a.o.copy()
+    kin.state(np.full(7, -0.4))
+    np.testing.assert_array_equal(a.R, R)
+    np.testing.assert_array_equal(a.o, o)
+
+
+def test_state_takes_any_float_array_of_the_angles(kin):
+    """A strided view, a read-only array and a list give the state of the same angles."""
+    q = np.linspace(-0.6, 0.9, 7)
+    ref = kin.state(q)
+    wide = np.zeros(14)
+    wide[::2] = q
+    frozen = q.copy()
+    frozen.flags.writeable = False
+    for other in (wide[::2], frozen, q.tolist()):
+        st = kin.state(other)
+        np.testing.assert_array_equal(st.R, ref.R)
+        np.testing.assert_array_equal(st.o, ref.o)
+
+
 def test_state_rejects_wrong_shape(kin):
     with pytest.raises(ValueError, match="7 joint angles"):
         kin.state(np.zeros(6))

@@ -97,8 +97,8 @@ def test_the_bit_comparison_catches_a_layout_with_the_wrong_w_b_link(kin: Kinema
     gives other numbers than its numpy twin."""
     task = TrackingTask(kin, ConstraintSet(LAYOUTS["thesis"]()))
     wrong = copy.copy(task)
-    frame, b, *rest = task._compiled
-    wrong._compiled = (frame, b + 1, *rest)
+    ke, te, Re, b, *rest = task._compiled
+    wrong._compiled = (ke, te, Re, b + 1, *rest)
     bad = {f for (_, f) in _differences(wrong, _configs(kin, 5, seed=3), ref=task)}
     assert {"w_b", "grad_w_b"} <= bad
 
@@ -116,3 +116,11 @@ def test_other_constraint_types_and_the_pose_selection_keep_the_numpy_path(kin: 
     assert task._compiled is None
     ts = task.evaluate(_configs(kin, 1, seed=0)[1])
     assert np.isfinite(ts.w_r) and ts.dA is not None
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_misspelt_gradient_mode_is_refused_on_either_path(kin: Kinematics, compiled: bool) -> None:
+    task = TrackingTask(kin, ConstraintSet(LAYOUTS["thesis"]()))
+    task = task if compiled else _numpy_twin(task)
+    with pytest.raises(ValueError, match="gradients: expected True, False or 'w_b', got 'wb'"):
+        task.evaluate(np.zeros(7), gradients="wb")
