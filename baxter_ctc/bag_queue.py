@@ -99,6 +99,8 @@ class QueuedBagWriter:
         self._queued = 0  # producer only
         self._written = 0  # writer thread only
         self.dropped: dict[str, int] = {}
+        #: messages the middleware reports it never delivered, per topic (note_lost)
+        self.lost: dict[str, int] = {}
         self.failure: WriteFailure | None = None
         self._reserve = _reserve(writer.path, reserve_bytes) if reserve_bytes > 0 else None
         self.metadata: dict[str, Any] | None = None
@@ -134,6 +136,17 @@ class QueuedBagWriter:
     @property
     def dropped_total(self) -> int:
         return sum(self.dropped.values())
+
+    def note_lost(self, topic: str, count: int) -> None:
+        """Count ``count`` messages of ``topic`` that never reached the recorder: DDS gave up on
+        them (a reader that fell further behind than its publisher's history). They are not in
+        the bag, so the bag says how many (``baxter_ctc.recorder.lost``)."""
+        if count > 0:
+            self.lost[topic] = self.lost.get(topic, 0) + int(count)
+
+    @property
+    def lost_total(self) -> int:
+        return sum(self.lost.values())
 
     # -- writer thread ------------------------------------------------------------------------
     def _run(self) -> None:
@@ -210,10 +223,11 @@ class QueuedBagWriter:
         if self.failure is not None:
             assert self.metadata is not None or not self.failure.metadata_written
             return self.metadata or {}
-        if self.dropped:
-            self.writer.custom_data["baxter_ctc.recorder.dropped"] = ",".join(
-                f"{t}={n}" for t, n in sorted(self.dropped.items())
-            )
+        for key, counts in (("dropped", self.dropped), ("lost", self.lost)):
+            if counts:
+                self.writer.custom_data[f"baxter_ctc.recorder.{key}"] = ",".join(
+                    f"{t}={n}" for t, n in sorted(counts.items())
+                )
         try:
             self.metadata = self.writer.close()
         except OSError as exc:

@@ -76,6 +76,20 @@ def test_a_full_queue_drops_and_counts_them(tmp_path: Path) -> None:
     assert metadata["custom_data"]["baxter_ctc.recorder.dropped"] == "/a=7"
 
 
+def test_messages_lost_before_the_recorder_are_counted_per_topic(tmp_path: Path) -> None:
+    writer = bag.BagWriter(tmp_path / "b")
+    q = QueuedBagWriter(writer, capacity=100)
+    q.add_topic("/a", TYPE, [], "")
+    q.write("/a", _cdr_string("x"), 10, 10, 0)
+    for topic, count in (("/b", 3), ("/a", 2), ("/b", 0), ("/a", 5)):
+        q.note_lost(topic, count)
+    assert q.lost == {"/a": 7, "/b": 3} and q.lost_total == 10
+    metadata = q.close()
+    assert metadata["custom_data"]["baxter_ctc.recorder.lost"] == "/a=7,/b=3"
+    assert "baxter_ctc.recorder.dropped" not in metadata["custom_data"]
+    assert bag.read_bag(tmp_path / "b").metadata["custom_data"]["baxter_ctc.recorder.lost"] == "/a=7,/b=3"
+
+
 def test_disk_full_keeps_whole_records_and_writes_metadata(tmp_path: Path) -> None:
     with small_filesystem(tmp_path / "small", 768) as disk:
         writer = bag.BagWriter(disk / "b", flush_interval_s=0.01)

@@ -121,12 +121,12 @@ class Peer:
         self.executor.add_node(self.node)
         self._matched: dict[str, int] = {}
 
-    def publisher(self, msg_type: Any, topic: str) -> Any:
+    def publisher(self, msg_type: Any, topic: str, qos: QoSProfile = PUB_QOS) -> Any:
         def on_matched(info: Any, topic: str = topic) -> None:
             self._matched[topic] = info.current_count
 
         return self.node.create_publisher(
-            msg_type, topic, PUB_QOS, event_callbacks=PublisherEventCallbacks(matched=on_matched)
+            msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=on_matched)
         )
 
     def spin_until(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
@@ -374,6 +374,59 @@ def test_signal_after_a_burst_records_all_of_it(
     assert [_seq(m) for _, m in contents.messages[topic]] == list(range(n))
     assert contents.metadata_counts() == {topic: n}
     assert signal.Signals(signum).name in recorder.logs()
+
+
+@pytest.mark.timeout(120)
+def test_messages_dds_gave_up_on_are_counted_not_silent(
+    tmp_path: Path, peer_factory: Callable[[int], Peer], recorders: list[Recorder]
+) -> None:
+    """A recorder that stops (SIGSTOP) while more is published than the transport buffers and a
+    shallow publisher history hold loses messages inside DDS, before any callback; the middleware's message-lost event counts them,
+    the log warns and metadata.yaml says how many, so that bag + lost = what was published."""
+    domain = _domain_id(5)
+    topic = f"/{TAG}/shallow"
+    bag_dir = tmp_path / "shallow"
+    peer = peer_factory(domain)
+    shallow = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=5,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+    pub = peer.publisher(JointState, topic, shallow)
+    recorder = Recorder(
+        tmp_path, domain, {"bag_dir": str(bag_dir), "topics": [topic], "all_controller_diagnostics": False}
+    )
+    recorders.append(recorder)
+    peer.wait_matched(topic)
+    _publish_paced(pub, 0, 50)
+    recorder.proc.send_signal(signal.SIGSTOP)
+    try:  # 3000 messages of 1 kB at once: more than the transport's buffers and the history of 5
+        for i in range(50, 3050):
+            msg = _joint_state(i)
+            msg.velocity = [0.0] * 128
+            pub.publish(msg)
+        time.sleep(0.5)
+    finally:
+        recorder.proc.send_signal(signal.SIGCONT)
+    _publish_paced(pub, 3050, 50)
+    time.sleep(1.0)
+    recorder.proc.send_signal(signal.SIGINT)
+    assert recorder.wait() == 0, recorder.logs()
+
+    contents = bag.read_bag(bag_dir)
+    recorded = len(contents.messages.get(topic, []))
+    custom = contents.metadata.get("custom_data") or {}
+    lost_text = custom.get("baxter_ctc.recorder.lost", "")
+    assert lost_text.startswith(f"{topic}="), (custom, recorder.logs()[-3000:])
+    lost = int(lost_text.rpartition("=")[2])
+    assert lost > 0 and recorded + lost == 3100, (recorded, lost)
+    assert "lost" in recorder.logs() and "counted in the bag's metadata" in recorder.logs()
+    seqs = [_seq(m) for _, m in contents.messages[topic]]
+    # which ones were lost is the transport's business (some before the stop, too); the order is
+    # kept, and everything published after the recorder resumed is in the bag
+    assert seqs == sorted(seqs)
+    assert seqs[-50:] == list(range(3050, 3100)), (seqs[-60:], recorded, lost)
 
 
 @pytest.mark.timeout(120)

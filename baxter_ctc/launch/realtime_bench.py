@@ -47,6 +47,8 @@ REALTIME_DEFINITIONS = {
     "load_average": "os.getloadavg() (1, 5, 15 min) just before the run",
     "recorder_receipt_ms": "median, p99, max over every message in the bag of (the recorder's "
     "receipt (log) time - its publish time), both wall clock",
+    "recorder_lost, recorder_dropped": "messages the recorder never received (DDS's message-lost "
+    "event) or dropped from its full queue, all topics (metadata.yaml custom_data)",
 }
 
 
@@ -174,7 +176,25 @@ def realtime_figures(bag_dir: str | Path, T: float) -> dict[str, Any]:
         "fallbacks": _int_or(status.get("fallbacks"), None),
         "log_time_clock": b.get("log_time_clock"),
         "trigger": b.get("trigger"),
+        "recorder_lost": _recorder_counts(bag_dir, "lost"),
+        "recorder_dropped": _recorder_counts(bag_dir, "dropped"),
     }
+
+
+def _recorder_counts(bag_dir: str | Path, key: str) -> int | None:
+    """Messages the recorder lost in DDS or dropped from its queue (metadata.yaml's custom_data
+    ``baxter_ctc.recorder.<key>``: topic=count,...); 0 when none, None without metadata."""
+    import yaml
+
+    from ..bag.definitions import METADATA_FILE
+
+    try:
+        meta = yaml.safe_load((Path(bag_dir) / METADATA_FILE).read_text())
+    except (OSError, yaml.YAMLError):
+        return None
+    info = (meta or {}).get("rosbag2_bagfile_information") or {}
+    text = (info.get("custom_data") or {}).get(f"baxter_ctc.recorder.{key}") or ""
+    return sum(int(item.rpartition("=")[2]) for item in text.split(",") if item)
 
 
 def _int_or(text: str | None, default: Any) -> Any:

@@ -32,6 +32,9 @@ with :mod:`baxter_ctc.bag` doing the file format:
   only stamps the message and queues it, so receipt times stay those of the arrival. The
   queue holds ``queue_size`` messages; beyond that messages are dropped, counted per topic,
   warned about and noted in the bag's ``custom_data`` (``baxter_ctc.recorder.dropped``).
+  Messages DDS never delivered (the recorder fell further behind a publisher than its history,
+  e.g. starved of CPU) are reported by the middleware's message-lost event: counted per topic,
+  warned about and noted likewise (``baxter_ctc.recorder.lost``).
 * A full disk ends the recording: one line on stderr names the file and the bytes written,
   metadata.yaml describes exactly the complete messages in the file, exit code 1;
   ``recover_bag(bag, out_dir=<other disk>)`` then writes a finished copy.
@@ -50,6 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -135,6 +139,7 @@ class RecorderNode(Node):
         self.failure: WriteFailure | None = None
         self.exit_code = 0
         self._dropped_reported = 0
+        self._lost_reported = 0
         try:
             self.writer = bag.BagWriter(
                 self.bag_dir,
@@ -234,7 +239,16 @@ class RecorderNode(Node):
         qos = adapted_qos(publishers)
         holder: list[Any] = []
         holder.append(
-            self.create_subscription(msg_class, topic, self._make_callback(topic, holder), qos, raw=True)
+            self.create_subscription(
+                msg_class,
+                topic,
+                self._make_callback(topic, holder),
+                qos,
+                raw=True,
+                event_callbacks=SubscriptionEventCallbacks(
+                    message_lost=lambda info, t=topic: self.queue.note_lost(t, info.total_count_change)
+                ),
+            )
         )
         self._subscribed[topic] = type_name
         self.get_logger().info(
@@ -294,6 +308,14 @@ class RecorderNode(Node):
                 f"{self.queue_size} full: the disk does not keep up); {dropped} in all"
             )
             self._dropped_reported = dropped
+        lost = self.queue.lost_total
+        if lost > self._lost_reported:
+            self.get_logger().warning(
+                f"lost {lost - self._lost_reported} messages before they reached the recorder (DDS "
+                f"gave up on them: the recorder fell behind its publishers); {lost} in all, "
+                "counted in the bag's metadata"
+            )
+            self._lost_reported = lost
         if self.queue.failure is not None and self.failure is None:
             self.failure = self.queue.failure
             self.done = True
@@ -308,6 +330,8 @@ class RecorderNode(Node):
         level, message = (OK, "recording") if self._subscribed else (OK, "waiting for publishers")
         if self._skipped:
             level, message = ERROR, f"cannot record {len(self._skipped)} topic(s)"
+        if self.queue.lost_total:
+            level, message = ERROR, f"lost {self.queue.lost_total} message(s) in DDS"
         if self.queue.dropped_total:
             level, message = ERROR, f"dropped {self.queue.dropped_total} message(s)"
         if self.failure is not None:
@@ -323,6 +347,7 @@ class RecorderNode(Node):
                 "recorded": ", ".join(sorted(self._subscribed)),
                 "skipped": ", ".join(sorted(self._skipped)),
                 "dropped": self.queue.dropped_total,
+                "lost": self.queue.lost_total,
             },
         )
 
@@ -371,6 +396,8 @@ class RecorderNode(Node):
             return self.metadata
         counts = ", ".join(f"{t}: {n}" for t, n in self.writer.topic_counts.items()) or "none"
         dropped = f"; DROPPED {self.queue.dropped_total} ({self.queue.dropped})" if self.queue.dropped else ""
+        if self.queue.lost:
+            dropped += f"; LOST in DDS {self.queue.lost_total} ({self.queue.lost})"
         self.get_logger().info(
             f"bag closed ({reason}): {self.writer.path}, "
             f"{self.metadata['message_count']} messages ({counts}){dropped}"
