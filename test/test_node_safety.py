@@ -44,6 +44,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from baxter_ctc.launch import write_params
+from baxter_ctc.nodes.sim_node import MAX_CATCH_UP_S
 
 
 @pytest.mark.timeout(120)
@@ -108,6 +109,11 @@ def test_a_stall_of_the_whole_machine_stops_the_arm_then_ramps_back(
     assert worst_step_ratio(steps) <= 1.0 + 1e-9, around_worst(after, steps)
 
 
+#: bound on the tip speed of armprobe's FAST trajectory: 2 pi |amplitude| / period (m/s)
+FAST_TOP_SPEED = 2.0 * np.pi * float(np.linalg.norm([0.015, 0.045, 0.030])) / 4.0
+SETTLE_S = 0.3  # after the sim's wake-up, by which the catch-up transient has gone (40-60 ms seen)
+
+
 @pytest.mark.timeout(150)
 def test_sim_stall_resumes_without_a_lurch(ros_env: dict[str, str], tmp_path: Path) -> None:
     """1 s SIGSTOP of the realtime sim, KC at 100 Hz on a 4 s-period trajectory: no command step
@@ -135,16 +141,23 @@ def test_sim_stall_resumes_without_a_lurch(ros_env: dict[str, str], tmp_path: Pa
     assert len(resumed) > 50, ("too few steps after the resume", stderr_text(ctrl)[-3000:])
     worst, worst_resume = worst_step_ratio(steps), worst_step_ratio([(0.0, d) for d in resumed])
     jump = reference_jump(desired, t_stop, t_cont)  # by stamp: no state is stamped in the stall
-    after = [np.linalg.norm([m.vector.x, m.vector.y, m.vector.z]) for t, m in errors if t > t_cont]
+    after = [(t, np.linalg.norm([m.vector.x, m.vector.y, m.vector.z])) for t, m in errors if t > t_cont]
+    peak = max(e for _, e in after)
+    settled = float(np.median([e for t, e in after if t > t_cont + SETTLE_S]))
     print(
         f"\nlargest command step / (max_acceleration T): {worst:.3f} overall, {worst_resume:.3f} "
         f"after the resume; reference moved {jump * 1e3:.3f} mm over the stall, largest tracking "
-        f"error after it {max(after) * 1e3:.3f} mm"
+        f"error after it {peak * 1e3:.3f} mm, median {settled * 1e3:.3f} mm from {SETTLE_S:g} s on"
     )
     assert worst <= 1.0 + 1e-9, around_worst(cmds, steps)
-    # the sim runs up to 50 ms of catch-up physics on waking, and the reference follows the arm
+    # the sim runs up to MAX_CATCH_UP_S of catch-up physics on waking, and the reference follows the arm
     assert jump < 10e-3, "the reference jumped: the trajectory clock ran on through the stall"
-    assert max(after) < 3e-3, "the arm was far from the reference after the resume"
+    # That catch-up runs under the command from before the stall, so for a moment the tip is off
+    # by up to MAX_CATCH_UP_S at the trajectory's top speed (0.5-3.4 mm seen, 20-60 ms after the
+    # wake, the larger on a loaded machine); then the arm must track again (the median: a loaded
+    # machine's later stale period, a zero and a ramp, left up to 0.94 mm for a moment).
+    assert peak < MAX_CATCH_UP_S * FAST_TOP_SPEED, "the arm was farther off than the sim's catch-up explains"
+    assert settled < 0.3e-3, "the arm did not track again after the resume"
 
 
 POSES = {
