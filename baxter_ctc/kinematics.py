@@ -262,8 +262,12 @@ class Kinematics:
 
     def unplaced_state(self, q: np.ndarray) -> KinematicState:
         """The state of q with its arrays allocated but not filled, for a compiled caller that
-        places the frames itself (TrackingTask.evaluate, with ``chain``); q is checked here."""
-        q = np.asarray(q, dtype=float)
+        places the frames itself (TrackingTask.evaluate, with ``chain``); q is checked here.
+
+        q is always copied into a fresh float array: a read-only or strided one (a node's angles
+        are ``np.frombuffer`` views of the message) would make numba compile the kernels again for
+        that layout, 16 s in the first control period, and the state then owns its q as well."""
+        q = np.array(q, dtype=float)
         n = self.n
         if q.shape != (n,):
             raise ValueError(f"expected {n} joint angles, got shape {q.shape}")

@@ -100,7 +100,11 @@ def test_states_own_their_arrays(kin):
 
 
 def test_state_takes_any_float_array_of_the_angles(kin):
-    """A strided view, a read-only array and a list give the state of the same angles."""
+    """A strided view, a read-only array and a list give the state of the same angles, in one
+    compiled form of the kernel (a node's angles are read-only views of its messages: another
+    form would be compiled in its first control period)."""
+    from baxter_ctc.kernels import forward_kinematics_into
+
     q = np.linspace(-0.6, 0.9, 7)
     ref = kin.state(q)
     wide = np.zeros(14)
@@ -111,6 +115,8 @@ def test_state_takes_any_float_array_of_the_angles(kin):
         st = kin.state(other)
         np.testing.assert_array_equal(st.R, ref.R)
         np.testing.assert_array_equal(st.o, ref.o)
+        assert st.q.flags.writeable and st.q.flags.c_contiguous and st.q is not other
+    assert len(forward_kinematics_into.signatures) == 1, forward_kinematics_into.signatures
 
 
 def test_state_rejects_wrong_shape(kin):

@@ -124,3 +124,19 @@ def test_a_misspelt_gradient_mode_is_refused_on_either_path(kin: Kinematics, com
     task = task if compiled else _numpy_twin(task)
     with pytest.raises(ValueError, match="gradients: expected True, False or 'w_b', got 'wb'"):
         task.evaluate(np.zeros(7), gradients="wb")
+
+
+def test_a_read_only_angle_array_needs_no_other_compiled_form(kin: Kinematics) -> None:
+    """A node's angles are read-only np.frombuffer views of its messages: the evaluation must not
+    make numba compile task_into again for them (16 s, once, in a node's first control period)."""
+    from baxter_ctc.kernels import task_into
+
+    task = TrackingTask(kin, ConstraintSet(LAYOUTS["thesis"]()))
+    q = np.linspace(-0.5, 0.5, 7)
+    ref = task.evaluate(q, True)
+    frozen = np.frombuffer(q.tobytes(), dtype="<f8")
+    assert not frozen.flags.writeable
+    for mode in MODES:
+        ts = task.evaluate(frozen, mode)
+        np.testing.assert_array_equal(ts.p_e, ref.p_e)
+    assert len(task_into.signatures) == 1, task_into.signatures
