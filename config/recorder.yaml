@@ -29,9 +29,7 @@ recorder:
     # Messages waiting for the writer thread at most; more are dropped, counted and warned about.
     queue_size: 50000
     # SCHED_FIFO 1..99, below the controller's 50 and the sim's 40 (needs CAP_SYS_NICE or an
-    # rtprio limit; a warning otherwise); 0 = normal scheduling, the default: with the recorder
-    # under FIFO too, a saturated machine hit the kernel's RT throttling, which stopped the
-    # controller for 50 ms a second (baxter_ctc/launch/processes.py has the figures).
-    realtime_priority: 0
+    # rtprio limit; a warning otherwise); 0 = normal scheduling.
+    realtime_priority: 30
     # true: log times are sim time from /clock (set it when the sim publishes /clock).
     use_sim_time: false

@@ -122,17 +122,13 @@ def test_realtime_kc_at_100_hz(ros_env: dict[str, str], tmp_path: Path) -> None:
     for axis in "xyz":
         assert m[axis]["rms"] <= 1e-3
     assert m["joint_limit_violations"] == 0 and m["nan_free"]
-    # realtime runs ask for SCHED_FIFO: controller over sim (or say why not); the recorder and the
-    # robot model stay at normal priority, out of the RT budget the kernel throttles
-    for node, priority in (("controller", 50), ("sim", 40)):
+    # realtime runs ask for SCHED_FIFO: controller over sim over recorder (or say why not)
+    for node, priority in (("controller", 50), ("sim", 40), ("recorder", 30)):
         log = (tmp_path / "bag.launch" / f"{node}.stderr.log").read_text()
         assert (
             f"SCHED_FIFO at priority {priority}" in log
             or f"realtime_priority {priority}: not permitted" in log
         ), (node, log[-2000:])
-    for node in ("recorder", "robot_state"):
-        log = (tmp_path / "bag.launch" / f"{node}.stderr.log").read_text()
-        assert "SCHED_FIFO" not in log and "realtime_priority" not in log, (node, log[-2000:])
     lat = b["state_publish_to_command_receipt_ms"]
     print(
         f"\nrealtime KC 100 Hz: commands {b['command_rate_hz']:.2f} Hz, period p99 "

@@ -182,20 +182,7 @@ def machine_info() -> dict[str, Any]:
         "python": sys.version.split()[0],
         "versions": {"baxter_ctc": __version__, **{p: _version(p) for p in PACKAGES}},
         "blas": _blas(),
-        "rt_runtime_us": _kernel_setting("sched_rt_runtime_us"),
-        "rt_period_us": _kernel_setting("sched_rt_period_us"),
     }
-
-
-def _kernel_setting(name: str) -> int | None:
-    """An integer of /proc/sys/kernel, None where unreadable. sched_rt_runtime_us of every
-    sched_rt_period_us is the FIFO time after which the kernel throttles a CPU's RT threads (-1:
-    never), which bounds what the realtime rows can show."""
-    try:
-        with open(f"/proc/sys/kernel/{name}") as fh:
-            return int(fh.read().strip())
-    except (OSError, ValueError):
-        return None
 
 
 def _run_summary(metrics: dict, T: float, duration: float) -> dict[str, Any]:

@@ -183,21 +183,12 @@ def _peer_lines(peer: dict | None) -> list[str]:
     return lines
 
 
-def _rt_budget(machine: dict[str, Any]) -> str:
-    """kernel.sched_rt_runtime_us in words: FIFO threads stop for the rest of each second past it."""
-    us, period = machine.get("rt_runtime_us"), machine.get("rt_period_us")
-    if us is None or period is None:
-        return "unknown"
-    return "off" if us < 0 else f"after {us / 1e3:g} ms of every {period / 1e3:g} ms"
-
-
 def targets_markdown(result: dict[str, Any]) -> str:
     """The issue's targets and the measured figures as the README's Markdown table."""
     m = result["machine"]
     rows = [
         f"Measured {'quick' if result['settings']['quick'] else 'full'} bench on {m['cpu_model']}, "
-        f"{m['cores']} cores, load {m.get('load_average_start')} -> {m.get('load_average_end')}, "
-        f"RT throttling {_rt_budget(m)}.",
+        f"{m['cores']} cores, load {m.get('load_average_start')} -> {m.get('load_average_end')}.",
         "",
         "| figure | target | measured | met |",
         "|---|---|---|---|",
@@ -216,8 +207,7 @@ def format_table(result: dict[str, Any]) -> str:
     m = result["machine"]
     lines = [
         f"baxter-ctc bench ({'quick' if result['settings']['quick'] else 'full'}) on {m['cpu_model']}, "
-        f"{m['cores']} cores, load {m.get('load_average_start')} -> {m.get('load_average_end')}, "
-        f"RT throttling {_rt_budget(m)}",
+        f"{m['cores']} cores, load {m.get('load_average_start')} -> {m.get('load_average_end')}",
         "timings: median p99 max over the stated sample count; other processes share this machine",
     ]
     kin = result.get("kinematics")

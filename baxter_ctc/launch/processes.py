@@ -43,22 +43,17 @@ STATUS_TOPIC = "/controller/status"
 READY_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 15.0
 #: SCHED_FIFO priorities in realtime runs: the controller over the sim, so that its timer pre-empts
-#: the physics ticks. Refused without CAP_SYS_NICE, with a warning. Measured here at 500 Hz: none =
-#: 2-5 % of periods lost, jitter p99 1.1-1.9 ms; controller 50 over sim 40 = 0-0.3 % lost.
-#:
-#: The recorder and robot_state_node run with normal scheduling (0). Under FIFO as well (30 and 20,
-#: until 2026-12-24) the four nodes held both cores (controller 63 %, recorder 57 %, sim 40 %,
-#: robot_state 23 % of a core at 500 Hz SQP), and the kernel's RT throttling
-#: (kernel.sched_rt_runtime_us = 950000 of every 1 s) then stopped every FIFO thread of a CPU,
-#: the controller's too, for the last 50 ms of the second: periods of 48-54 ms, 2-6 % lost (SQP)
-#: and 0.5-4.5 % (KC) in 10 s runs. With the two at normal priority: SQP 0.08-0.10 % lost in 3
-#: of 4 runs (1.8 % in one), KC 0.00 % in 4 of 4, no period over 6 ms, and every command in the
-#: bag; the price is the recorder's receipt latency (p99 13-97 ms against 8-19 ms), absorbed by
-#: its queue, and /tf late by as much. A control period outranks a log line.
+#: the physics ticks, and the recorder below both (it must never delay a control period, but at
+#: normal priority the two FIFO nodes starve it). Refused without CAP_SYS_NICE, with a warning.
+#: Measured here at 500 Hz: none = 2-5 % of periods lost, jitter p99 1.1-1.9 ms; controller and sim
+#: both at 50 = 0-2.2 % lost; controller 50 over sim 40 = 0-0.3 % lost, jitter p99 0.31-0.56 ms,
+#: but the recorder's receipt of a command came up to 47 ms late (p99); recorder at 30: 5 ms.
 REALTIME_PRIORITY = 50
 SIM_REALTIME_PRIORITY = 40
-RECORDER_REALTIME_PRIORITY = 0
-ROBOT_STATE_REALTIME_PRIORITY = 0
+RECORDER_REALTIME_PRIORITY = 30
+#: robot_state_node (TF for viewers) below the recorder: it must never delay control or recording,
+#: but at normal priority the FIFO nodes starve it and /tf falls behind the state rate.
+ROBOT_STATE_REALTIME_PRIORITY = 20
 #: joint-state and command topics of the sim node's profiles
 PROFILE_TOPICS = {
     "default": DEFAULT_TOPICS[:2],
