@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosnodes import Probe, stamp_s, start, stderr_text, stop_all
@@ -183,6 +184,27 @@ def warnings_of(log: list[tuple[float, Any]], node: str, *texts: str) -> list[fl
     ]
 
 
+def await_command_readers(probe: Probe, readers: int, procs: list, timeout: float = 60.0) -> None:
+    """Until the controller's ~/status says its command publisher has matched ``readers`` readers.
+
+    The probe seeing the controller's publisher (``count_publishers``) says only that the probe's
+    side of discovery is done; the controller's writer may not know the probe's reader yet, and
+    a volatile writer sends that reader nothing until it does. Under load that took longer than
+    the 0.5 s this used to wait: the first commands of a run were missing at the probe."""
+    status = probe.subscribe(DiagnosticArray, "/controller/status")
+
+    def matched() -> int:
+        for _, arr in reversed(status):
+            for kv in arr.status[0].values:
+                if kv.key == "command_subscribers":
+                    return int(kv.value)
+        return 0
+
+    assert probe.spin_until(lambda: matched() >= readers, timeout, alive=procs), (
+        f"the controller's command publisher matched {matched()} of {readers} readers"
+    )
+
+
 def await_motion(
     probe: Probe, cmds: list, procs: list, seconds: float = 1.5, states: list | None = None
 ) -> None:
@@ -190,8 +212,7 @@ def await_motion(
     ``states``, also until the probe's own /joint_states subscription has matched the sim (its
     discovery is independent of the controller's, and slower on a loaded machine)."""
     go = trigger_client(probe, "start")
-    assert probe.spin_until(lambda: probe.node.count_publishers(CMD) > 0, 60, alive=procs)
-    probe.spin(0.5)
+    await_command_readers(probe, 2, procs)  # the sim and the probe
     call_trigger(probe, go)
     assert probe.spin_until(lambda: len(cmds) > 20 and np.any(cmds[-1][1].data), 90, alive=procs), (
         "the controller never moved the arm"

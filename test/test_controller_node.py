@@ -277,7 +277,8 @@ def test_real_baxter_yaml_drives_the_sim_in_the_baxter_profile(
                 "/robot/joint_states", "/robot/limb/right/joint_command"
             )
             graph.spin(0.1)
-        graph.spin(0.3)
+        # the sim and the recorder, as the controller's writer sees them (the graph is only ours)
+        assert graph.await_controller_matched(2, deadline, lambda: None, outputs=False) is None
         ok, message = graph.call_start()
         assert ok, message
         assert ctrl.popen.wait(60) == 0, stderr_text(ctrl)[-3000:]

@@ -16,6 +16,7 @@ from armprobe import (
     ROSOUT,
     T,
     around_worst,
+    await_command_readers,
     await_motion,
     call_trigger,
     command_steps,
@@ -111,8 +112,7 @@ def test_hold_in_lockstep_pauses_the_trajectory(ros_env: dict[str, str], tmp_pat
         cmds = probe.subscribe(Float64MultiArray, CMD)
         solves = probe.subscribe(Vector3Stamped, "/controller/solve")  # one per step
         go, hold, resume = (trigger_client(probe, name) for name in ("start", "hold", "resume"))
-        assert probe.spin_until(lambda: probe.node.count_publishers(CMD) > 0, 30, alive=[sim, ctrl])
-        probe.spin(0.5)
+        await_command_readers(probe, 2, [sim, ctrl])  # the sim and the probe
         assert call_trigger(probe, go).success
         assert probe.spin_until(lambda: len(solves) > 20, 30, alive=[sim, ctrl])
         res = call_trigger(probe, hold)

@@ -20,6 +20,7 @@ from armprobe import (
     ROSOUT,
     T,
     around_worst,
+    await_command_readers,
     await_motion,
     await_moving,
     call_trigger,
@@ -77,6 +78,15 @@ def test_skewed_stamps_then_silence_stop_within_three_periods(
     assert delay <= 3 * T + 0.02
 
 
+RESUME_WITHIN_S = 10.0  # after a stall, the time the tests give the run to make its 50 steps
+
+
+def steps_after_zero(cmds: list[tuple[float, Any]], t0: float) -> list[tuple[float, np.ndarray]]:
+    """The command steps from the first zero velocity received after t0 on ([] before it)."""
+    zeros = [t for t, m in cmds if t > t0 and not np.any(m.data)]
+    return command_steps([(t, m) for t, m in cmds if zeros and t >= zeros[0]])
+
+
 @pytest.mark.timeout(120)
 def test_a_stall_of_the_whole_machine_stops_the_arm_then_ramps_back(
     ros_env: dict[str, str], tmp_path: Path
@@ -98,6 +108,11 @@ def test_a_stall_of_the_whole_machine_stops_the_arm_then_ramps_back(
         t_cont = time.time()
         time.sleep(0.01)
         stream_states(probe, pub, 1.0)
+        # a loaded machine may stall the pair again (each stall: a zero, a ramp): stream on until
+        # the trajectory has made its 50 steps, for up to RESUME_WITHIN_S
+        deadline = time.monotonic() + RESUME_WITHIN_S
+        while len(steps_after_zero(cmds, t_cont)) <= 50 and time.monotonic() < deadline:
+            stream_states(probe, pub, 0.2)
     err = stderr_text(ctrl)
     zeros = [t for t, m in cmds if t > t_cont and not np.any(m.data)]
     assert zeros, ("no zero velocity after the stall", err[-3000:])
@@ -130,6 +145,12 @@ def test_sim_stall_resumes_without_a_lurch(ros_env: dict[str, str], tmp_path: Pa
         sim.popen.send_signal(signal.SIGCONT)
         t_cont = time.time()
         probe.spin(2.0)
+        # a loaded machine may stall the sim again (another zero and ramp): until 50 steps are in
+        probe.spin_until(
+            lambda: sum(1 for t, _ in command_steps(cmds) if t > t_cont) > 50,
+            RESUME_WITHIN_S,
+            alive=[sim, ctrl],
+        )
         assert ctrl.returncode is None and sim.returncode is None
     finally:
         probe.close()
@@ -180,8 +201,7 @@ def test_no_start_up_step_above_the_acceleration_limit(
     try:
         cmds = probe.subscribe(Float64MultiArray, CMD)
         go = trigger_client(probe, "start")
-        assert probe.spin_until(lambda: probe.node.count_publishers(CMD) > 0, 30, alive=[sim, ctrl])
-        probe.spin(0.5)
+        await_command_readers(probe, 2, [sim, ctrl])  # the sim and the probe
         assert call_trigger(probe, go).success
         assert ctrl.popen.wait(90) == 0, stderr_text(ctrl)[-2000:]
         probe.spin(0.3)

@@ -32,7 +32,12 @@ def wait_until_wired(
         if time.monotonic() > deadline:
             raise LaunchError(f"nodes not ready after {READY_TIMEOUT_S:g} s: " + "; ".join(missing))
         graph.spin(0.1)
-    graph.spin(0.3)  # let the matches seen here settle between the nodes themselves
+    # The graph above is this node's view; the controller's writers match the sim's and the
+    # recorder's readers on their own time (a loaded machine took over 0.3 s: a bag then lacked
+    # the first commands). Its ~/status counts the readers its writers have matched.
+    matched = graph.await_controller_matched(command_readers=2, deadline=deadline, problem=problem)
+    if matched is not None:
+        raise LaunchError(f"nodes not ready after {READY_TIMEOUT_S:g} s: {matched}")
 
 
 def start_gate_main(argv: Sequence[str] | None = None) -> int:
@@ -124,6 +129,40 @@ class RosGraph:
             if "recorder" not in self.subscribers(t):
                 problems.append(f"the recorder has not subscribed to {t}")
         return problems
+
+    def await_controller_matched(
+        self, command_readers: int, deadline: float, problem: Any, outputs: bool = True
+    ) -> str | None:
+        """Until the controller's ~/status shows its command writer matched ``command_readers``
+        readers and (``outputs``) each of its ~/ writers one, the recorder; None, else what is
+        still missing."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        latest: dict[str, str] = {}
+
+        def on_status(arr: Any) -> None:
+            latest.update({kv.key: kv.value for kv in arr.status[0].values})
+
+        sub = self.node.create_subscription(
+            DiagnosticArray, f"{self.namespace}/controller/status", on_status, 10
+        )
+        try:
+            while True:
+                cmd = int(latest.get("command_subscribers", "0"))
+                least = int(latest.get("outputs_min_subscribers", "0"))
+                if cmd >= command_readers and (least >= 1 or not outputs):
+                    return None
+                dead = problem()
+                if dead:
+                    return dead
+                if time.monotonic() > deadline:
+                    return (
+                        f"the controller's command publisher matched {cmd} of {command_readers} "
+                        f"readers, its least-read topic {least} (status seen: {bool(latest)})"
+                    )
+                self.spin(0.05)
+        finally:
+            self.node.destroy_subscription(sub)
 
     def call_start(self, timeout: float = 10.0) -> tuple[bool, str]:
         from std_srvs.srv import Trigger

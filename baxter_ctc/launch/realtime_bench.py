@@ -46,7 +46,8 @@ REALTIME_DEFINITIONS = {
     "steps, stale, fallbacks": "the controller's own counters (its last ~/status)",
     "load_average": "os.getloadavg() (1, 5, 15 min) just before the run",
     "recorder_receipt_ms": "median, p99, max over every message in the bag of (the recorder's "
-    "receipt (log) time - its publish time), both wall clock",
+    "receipt (log) time - its publish time), both wall clock; the log time is DDS's reception "
+    "time since 2026-12-24 (before: when the executor took the message)",
     "recorder_lost, recorder_dropped": "messages the recorder never received (DDS's message-lost "
     "event) or dropped from its full queue, all topics (metadata.yaml custom_data)",
 }

@@ -212,7 +212,8 @@ def run_node(
 ) -> int:
     """Init rclpy, build the node, spin until it is done or a signal arrives; return the exit code.
 
-    The node may set ``done`` (bool), ``stop_reason`` (str) and ``exit_code`` (int), and have a
+    The node may set ``done`` (bool), ``stop_reason`` (str), ``exit_code`` (int) and ``wake_pause_s``
+    (a sleep after each executor wake-up, for a node that batches its work), and have a
     ``close(reason)`` that runs once at the end, also after an error (the recorder closes its
     bag there). Bad parameters give one line on stderr and exit code 2. rclpy's own signal
     handlers are replaced by a flag so that a node can finish what it is doing (the sim its
@@ -250,8 +251,11 @@ def run_node(
         # node: out of the collector's sight, a full collection in a callback costs less.
         gc.collect()
         gc.freeze()
+        pause = float(getattr(node, "wake_pause_s", 0.0))  # a node that prefers fewer wake-ups
         while not stop and not getattr(node, "done", False) and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+            if pause:
+                time.sleep(pause)
         if closer is not None:
             closer, close = None, closer
             close(stop.reason or getattr(node, "stop_reason", None) or "done")

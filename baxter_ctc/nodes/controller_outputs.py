@@ -81,6 +81,11 @@ class OutputsMixin:
             "duration": self.duration,
             "joint_names": self.joint_names,
             "joint_states_topic": self._js_sub.topic_name,
+            # readers matched to the command publisher (the sim or the arm's driver, a recorder):
+            # 0 while running means the commands reach nothing
+            "command_subscribers": str(self._cmd_pub.get_subscription_count()),
+            # the fewest readers matched to any ~/ topic: >= 1 once a recorder takes them all
+            "outputs_min_subscribers": str(self._outputs_min_subscribers()),
             "command_topic": self._cmd_pub.topic_name,
             "namespace": self.get_namespace(),
             "command_format": self.command_format,
@@ -170,6 +175,11 @@ class OutputsMixin:
             "solve_time_mean": f"{(self.solve_time_sum - solve_w) / n if n else 0.0:.6f}",
             "errors": str(self.nonfinite),
             "joint_states_topic": self._js_sub.topic_name,
+            # readers matched to the command publisher (the sim or the arm's driver, a recorder):
+            # 0 while running means the commands reach nothing
+            "command_subscribers": str(self._cmd_pub.get_subscription_count()),
+            # the fewest readers matched to any ~/ topic: >= 1 once a recorder takes them all
+            "outputs_min_subscribers": str(self._outputs_min_subscribers()),
             "T": f"{self.T:g}",
             "t": f"{self._t_last:.4f}",
             "steps": str(self.steps),
@@ -188,6 +198,16 @@ class OutputsMixin:
         # the same status on ~/status (bags, launch) and on /diagnostics (rqt, the aggregator)
         arr = self._diagnostics.publish(make_status(self._diagnostics.name, level, message, values))
         self._status_pub.publish(arr)
+
+    def _outputs_min_subscribers(self) -> int:
+        """min over this node's own (~/) publishers of the readers matched to each.
+
+        Matched on the writer's side: that a recorder's reader shows in the ROS graph does not
+        mean this writer sends to it yet (discovery runs each way on its own), and a volatile
+        writer drops what it publishes before. The launch's start gate waits for this."""
+        own = f"{self.get_fully_qualified_name()}/"
+        counts = [p.get_subscription_count() for p in self.publishers if p.topic_name.startswith(own)]
+        return min(counts, default=0)
 
     def _watch_clock(self) -> None:
         """Timer trigger on a clock that never advances = a lockstep sim: say what to change."""

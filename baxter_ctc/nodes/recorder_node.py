@@ -10,13 +10,16 @@ with :mod:`baxter_ctc.bag` doing the file format:
   QoS adapted to the publishers' offers (reliable / transient_local only if
   every publisher offers it, as rosbag2 does), so ``/clock``-like topics
   match; the offered profiles are stored in ``offered_qos_profiles``.
-* Clock: a message's log time is the node clock at receive time. That is the
-  wall clock normally and the sim clock with ``use_sim_time:=true`` (what
-  ``ros2 bag record`` and its ``--use-sim-time`` do), so log times line up
-  with the stamps the simulator puts in messages. With sim time, messages
-  received before the first ``/clock`` get log time 0. The publish time is the
-  DDS source timestamp (wall clock), like rosbag2's send timestamp. The clock
-  used is noted in the bag's ``custom_data``.
+* Clock: a message's log time is its receipt time. Normally that is the DDS reception
+  time (wall clock, from the message info), so it does not depend on when the executor gets
+  to the message; with ``use_sim_time:=true`` it is the sim clock when the message is taken
+  (what ``ros2 bag record --use-sim-time`` does), so log times line up with the stamps the
+  simulator puts in messages. With sim time, messages received before the first ``/clock``
+  get log time 0. The publish time is the DDS source timestamp (wall clock), like rosbag2's
+  send timestamp. The clock used is noted in the bag's ``custom_data``.
+* Wake-ups: the node sleeps ``WAKE_PAUSE_S`` after each executor wake-up, and a wake-up takes
+  what waits on every subscription (``RecorderNode._take_waiting``). Messages wait in DDS
+  meanwhile (``SUBSCRIPTION_DEPTH``); their log times are not affected (see Clock).
 * Stopping: SIGINT, SIGTERM or the ``~/stop`` service (std_srvs/Trigger) all
   end the same way (the common run loop, :func:`baxter_ctc.nodes.common.run_node`,
   then :meth:`RecorderNode.close`): stop discovering, take every message already
@@ -78,7 +81,8 @@ DEFAULT_BAG_ROOT = "bags"
 SUBSCRIPTION_DEPTH = 1000
 DRAIN_GRACE_S = 0.1  # samples in flight at the signal arrive within this
 DRAIN_MAX_S = 2.0  # never hang on shutdown behind a firehose publisher
-TAKE_BATCH = 64  # messages taken at most per callback beyond the one delivered
+TAKE_BATCH = 64  # messages taken at most per subscription per wake-up
+WAKE_PAUSE_S = 0.004  # sleep after each wake-up: see the module docstring (Wake-ups)
 EXIT_WRITE_FAILED = 1
 HEALTH_PERIOD_S = 0.5  # how often drops and write failures are looked at
 
@@ -129,10 +133,12 @@ class RecorderNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         self.done = False  # set by ~/stop; run_node then calls close()
+        self.wake_pause_s = WAKE_PAUSE_S  # run_node sleeps this after each wake-up
         self.stop_reason: str | None = None
         self._read_parameters()
         self._received = 0
         self._subscribed: dict[str, str] = {}  # topic -> type
+        self._takers: list[tuple[Any, Callable[[bytes, dict[str, Any]], None]]] = []  # (sub, record)
         self._skipped: set[str] = set()  # topics we cannot record (logged once)
         self._finished = False
         self.metadata: dict[str, Any] | None = None
@@ -237,55 +243,60 @@ class RecorderNode(Node):
             self.get_logger().error(f"not recording {topic}: no message definition for {type_name} ({exc})")
             return
         qos = adapted_qos(publishers)
-        holder: list[Any] = []
-        holder.append(
-            self.create_subscription(
-                msg_class,
-                topic,
-                self._make_callback(topic, holder),
-                qos,
-                raw=True,
-                event_callbacks=SubscriptionEventCallbacks(
-                    message_lost=lambda info, t=topic: self.queue.note_lost(t, info.total_count_change)
-                ),
-            )
+        record = self._recorder_for(topic)
+
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
+            if not self._finished:
+                record(data, info)
+                self._take_waiting()
+
+        sub = self.create_subscription(
+            msg_class,
+            topic,
+            on_message,
+            qos,
+            raw=True,
+            event_callbacks=SubscriptionEventCallbacks(
+                message_lost=lambda info, t=topic: self.queue.note_lost(t, info.total_count_change)
+            ),
         )
+        self._takers.append((sub, record))
         self._subscribed[topic] = type_name
         self.get_logger().info(
             f"recording {topic} [{type_name}] ({qos.reliability.name.lower()}, "
             f"{qos.durability.name.lower()}, {len(publishers)} publisher(s))"
         )
 
-    def _make_callback(self, topic: str, holder: list[Any]) -> Callable[[bytes, dict[str, Any]], None]:
-        """The raw callback; it also takes what else is waiting on its subscription.
-
-        rclpy's executor takes one message per subscription per wait, and rebuilding the wait
-        set costs more than a 1 kHz topic leaves between messages: a backlog would then only
-        grow. Taking the waiting ones here (up to TAKE_BATCH) keeps every topic's receipt close
-        to its arrival.
-        """
+    def _recorder_for(self, topic: str) -> Callable[[bytes, dict[str, Any]], None]:
+        """Stamp one raw message of ``topic`` with its receipt time and queue it for the writer."""
         clock = self.get_clock()
+        from_dds = not self.get_parameter("use_sim_time").value  # wall clock: DDS's reception time
 
         def record(data: bytes, info: dict[str, Any]) -> None:
-            log_time = clock.now().nanoseconds
+            log_time = (from_dds and info.get("received_timestamp")) or clock.now().nanoseconds
             publish_time = info.get("source_timestamp") or log_time
             sequence = info.get("publication_sequence_number") or 0
             self.queue.write(topic, data, log_time, publish_time, sequence)
             self._received += 1
 
-        def on_message(data: bytes, info: dict[str, Any]) -> None:
-            if self._finished:
-                return
-            record(data, info)
-            sub = holder[0]
+        return record
+
+    def _take_waiting(self) -> None:
+        """After any message: record what is waiting on every subscription (TAKE_BATCH at most each).
+
+        rclpy's classic executor rebuilds its wait set in Python on every wake-up, over each
+        subscription, its message-lost event, timer and service: measured here, that was 58 % of
+        the recorder's CPU (75-95 % of a core for 1200 messages/s, sim and KC at 100 Hz), as one
+        wake-up took one message. The controller publishes its ~10 topics together each period,
+        so one wake-up now takes them all; the executor then finds the others empty.
+        """
+        for sub, record in self._takers:
             with sub.handle:
                 for _ in range(TAKE_BATCH):
                     taken = sub.handle.take_message(sub.msg_type, sub.raw)
                     if taken is None:
                         break
                     record(*taken)
-
-        return on_message
 
     def _on_stop_service(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         already = self.done
