@@ -184,8 +184,9 @@ def warnings_of(log: list[tuple[float, Any]], node: str, *texts: str) -> list[fl
     ]
 
 
-def await_command_readers(probe: Probe, readers: int, procs: list, timeout: float = 60.0) -> None:
-    """Until the controller's ~/status says its command publisher has matched ``readers`` readers.
+def await_command_readers(probe: Probe, procs: list, expected: int = 2, timeout: float = 60.0) -> None:
+    """Until the controller's ~/status says its command publisher has matched ``expected`` readers
+    (the probe's and the sim's), or more if the probe's graph shows more (a recorder's).
 
     The probe seeing the controller's publisher (``count_publishers``) says only that the probe's
     side of discovery is done; the controller's writer may not know the probe's reader yet, and
@@ -200,19 +201,28 @@ def await_command_readers(probe: Probe, readers: int, procs: list, timeout: floa
                     return int(kv.value)
         return 0
 
-    assert probe.spin_until(lambda: matched() >= readers, timeout, alive=procs), (
-        f"the controller's command publisher matched {matched()} of {readers} readers"
+    def readers() -> int:
+        return max(expected, len(probe.node.get_subscriptions_info_by_topic(CMD)))
+
+    assert probe.spin_until(lambda: matched() >= readers(), timeout, alive=procs), (
+        f"the controller's command publisher matched {matched()} of {readers()} readers"
     )
 
 
 def await_motion(
-    probe: Probe, cmds: list, procs: list, seconds: float = 1.5, states: list | None = None
+    probe: Probe,
+    cmds: list,
+    procs: list,
+    seconds: float = 1.5,
+    states: list | None = None,
+    readers: int = 2,
 ) -> None:
-    """~/start (refused, harmlessly, with auto_start) once the command topic is matched; with
+    """~/start (refused, harmlessly, with auto_start) once the controller's command writer has
+    matched ``readers`` readers (:func:`await_command_readers`: the probe, the sim, a recorder); with
     ``states``, also until the probe's own /joint_states subscription has matched the sim (its
     discovery is independent of the controller's, and slower on a loaded machine)."""
     go = trigger_client(probe, "start")
-    await_command_readers(probe, 2, procs)  # the sim and the probe
+    await_command_readers(probe, procs, readers)
     call_trigger(probe, go)
     assert probe.spin_until(lambda: len(cmds) > 20 and np.any(cmds[-1][1].data), 90, alive=procs), (
         "the controller never moved the arm"

@@ -49,7 +49,7 @@ def test_hold_and_resume_services(ros_env: dict[str, str], tmp_path: Path) -> No
         states = probe.subscribe(JointState, "/joint_states")
         desired = probe.subscribe(PointStamped, "/controller/desired_position")
         hold, resume = trigger_client(probe, "hold"), trigger_client(probe, "resume")
-        await_motion(probe, cmds, [sim, ctrl], states=states)
+        await_motion(probe, cmds, [sim, ctrl], states=states, readers=3)  # + the recorder
         not_held = call_trigger(probe, resume)
         assert not not_held.success and "not held" in not_held.message
         t_hold = time.time()
@@ -112,7 +112,7 @@ def test_hold_in_lockstep_pauses_the_trajectory(ros_env: dict[str, str], tmp_pat
         cmds = probe.subscribe(Float64MultiArray, CMD)
         solves = probe.subscribe(Vector3Stamped, "/controller/solve")  # one per step
         go, hold, resume = (trigger_client(probe, name) for name in ("start", "hold", "resume"))
-        await_command_readers(probe, 2, [sim, ctrl])  # the sim and the probe
+        await_command_readers(probe, [sim, ctrl])
         assert call_trigger(probe, go).success
         assert probe.spin_until(lambda: len(solves) > 20, 30, alive=[sim, ctrl])
         res = call_trigger(probe, hold)

@@ -13,8 +13,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from armprobe import (
     CMD,
+    FAST,
     KC,
     Q0,
     ROSOUT,
@@ -125,7 +127,8 @@ def test_a_stall_of_the_whole_machine_stops_the_arm_then_ramps_back(
 
 
 #: bound on the tip speed of armprobe's FAST trajectory: 2 pi |amplitude| / period (m/s)
-FAST_TOP_SPEED = 2.0 * np.pi * float(np.linalg.norm([0.015, 0.045, 0.030])) / 4.0
+_FAST = yaml.safe_load(FAST)
+FAST_TOP_SPEED = 2.0 * np.pi * float(np.linalg.norm(_FAST["amplitude"])) / float(_FAST["period"])
 SETTLE_S = 0.3  # after the sim's wake-up, by which the catch-up transient has gone (40-60 ms seen)
 
 
@@ -201,7 +204,7 @@ def test_no_start_up_step_above_the_acceleration_limit(
     try:
         cmds = probe.subscribe(Float64MultiArray, CMD)
         go = trigger_client(probe, "start")
-        await_command_readers(probe, 2, [sim, ctrl])  # the sim and the probe
+        await_command_readers(probe, [sim, ctrl])
         assert call_trigger(probe, go).success
         assert ctrl.popen.wait(90) == 0, stderr_text(ctrl)[-2000:]
         probe.spin(0.3)

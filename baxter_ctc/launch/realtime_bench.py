@@ -144,6 +144,7 @@ def realtime_figures(bag_dir: str | Path, T: float) -> dict[str, Any]:
     lat = b.get("state_publish_to_command_publish_ms") or {}
     receipt = b.get("state_publish_to_command_receipt_ms") or {}
     solve = m.get("solve_time") or {}
+    counts = _recorder_counts(bag_dir)
 
     def ms(x: Any) -> float | None:
         return None if x is None else float(x) * 1e3
@@ -177,25 +178,29 @@ def realtime_figures(bag_dir: str | Path, T: float) -> dict[str, Any]:
         "fallbacks": _int_or(status.get("fallbacks"), None),
         "log_time_clock": b.get("log_time_clock"),
         "trigger": b.get("trigger"),
-        "recorder_lost": _recorder_counts(bag_dir, "lost"),
-        "recorder_dropped": _recorder_counts(bag_dir, "dropped"),
+        "recorder_lost": counts["lost"],
+        "recorder_dropped": counts["dropped"],
     }
 
 
-def _recorder_counts(bag_dir: str | Path, key: str) -> int | None:
-    """Messages the recorder lost in DDS or dropped from its queue (metadata.yaml's custom_data
-    ``baxter_ctc.recorder.<key>``: topic=count,...); 0 when none, None without metadata."""
-    import yaml
-
-    from ..bag.definitions import METADATA_FILE
+def _recorder_counts(bag_dir: str | Path) -> dict[str, int | None]:
+    """Messages the recorder lost in DDS and dropped from its queue: metadata.yaml's custom_data
+    ``baxter_ctc.recorder.<lost|dropped>`` (topic=count,...), 0 when none, None without metadata."""
+    from ..bag import read_metadata
 
     try:
-        meta = yaml.safe_load((Path(bag_dir) / METADATA_FILE).read_text())
-    except (OSError, yaml.YAMLError):
-        return None
-    info = (meta or {}).get("rosbag2_bagfile_information") or {}
-    text = (info.get("custom_data") or {}).get(f"baxter_ctc.recorder.{key}") or ""
-    return sum(int(item.rpartition("=")[2]) for item in text.split(",") if item)
+        info = read_metadata(bag_dir)
+    except (OSError, ValueError):
+        info = None
+    if info is None:
+        return {"lost": None, "dropped": None}
+    custom = info.get("custom_data") or {}
+
+    def total(key: str) -> int:
+        text = custom.get(f"baxter_ctc.recorder.{key}") or ""
+        return sum(int(item.rpartition("=")[2]) for item in text.split(",") if item)
+
+    return {"lost": total("lost"), "dropped": total("dropped")}
 
 
 def _int_or(text: str | None, default: Any) -> Any:

@@ -311,26 +311,31 @@ class RecorderNode(Node):
         return response
 
     def _check_writer(self) -> None:
-        """Drops are warned about (throttled by the period); a write failure stops the node."""
-        dropped = self.queue.dropped_total
-        if dropped > self._dropped_reported and self.queue.failure is None:
-            self.get_logger().warning(
-                f"dropped {dropped - self._dropped_reported} messages (queue of "
-                f"{self.queue_size} full: the disk does not keep up); {dropped} in all"
+        """Drops and losses are warned about (throttled by the period); a write failure stops the node."""
+        if self.queue.failure is None:
+            self._dropped_reported = self._warn_growth(
+                self.queue.dropped_total,
+                self._dropped_reported,
+                f"(queue of {self.queue_size} full: the disk does not keep up)",
+                "dropped",
             )
-            self._dropped_reported = dropped
-        lost = self.queue.lost_total
-        if lost > self._lost_reported:
-            self.get_logger().warning(
-                f"lost {lost - self._lost_reported} messages before they reached the recorder (DDS "
-                f"gave up on them: the recorder fell behind its publishers); {lost} in all, "
-                "counted in the bag's metadata"
-            )
-            self._lost_reported = lost
+        self._lost_reported = self._warn_growth(
+            self.queue.lost_total,
+            self._lost_reported,
+            "before they reached the recorder (DDS gave up on them: the recorder fell behind its publishers)",
+            "lost",
+            ", counted in the bag's metadata",
+        )
         if self.queue.failure is not None and self.failure is None:
             self.failure = self.queue.failure
             self.done = True
             self.stop_reason = self.stop_reason or "write failure"
+
+    def _warn_growth(self, total: int, reported: int, why: str, verb: str, tail: str = "") -> int:
+        """One warning for the messages ``verb`` since the last one; the new reported total."""
+        if total > reported:
+            self.get_logger().warning(f"{verb} {total - reported} messages {why}; {total} in all{tail}")
+        return max(total, reported)
 
     def _diagnostic_report(self) -> tuple[int, str, dict[str, Any]]:
         """/diagnostics: messages received, bytes on disk, topics recorded."""
