@@ -121,7 +121,7 @@ def test_a_stall_of_the_whole_machine_stops_the_arm_then_ramps_back(
     print(f"\nzero velocity received {(zeros[0] - t_cont) * 1e3:.1f} ms after the wake-up")
     assert zeros[0] - t_cont <= 3 * T + 0.03
     after = [(t, m) for t, m in cmds if t >= zeros[0]]
-    steps = command_steps(after)
+    steps = steps_after_zero(cmds, t_cont)
     assert len(steps) > 50, ("the trajectory did not resume on the new states", err[-3000:])
     assert worst_step_ratio(steps) <= 1.0 + 1e-9, around_worst(after, steps)
 

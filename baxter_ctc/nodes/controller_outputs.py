@@ -81,11 +81,6 @@ class OutputsMixin:
             "duration": self.duration,
             "joint_names": self.joint_names,
             "joint_states_topic": self._js_sub.topic_name,
-            # readers matched to the command publisher (the sim or the arm's driver, a recorder):
-            # 0 while running means the commands reach nothing
-            "command_subscribers": str(self._cmd_pub.get_subscription_count()),
-            # the fewest readers matched to any ~/ topic: >= 1 once a recorder takes them all
-            "outputs_min_subscribers": str(self._outputs_min_subscribers()),
             "command_topic": self._cmd_pub.topic_name,
             "namespace": self.get_namespace(),
             "command_format": self.command_format,
