@@ -265,21 +265,32 @@ class StampThrottle:
         return admit
 
 
-def desired_path(cfg, q0: Sequence[float], max_points: int = 2000) -> np.ndarray:
-    """p_d(t) over the experiment, anchored like the controller: p_d(0) = FK(theta(0)).
+class DesiredPath:
+    """p_d(t) of one experiment, anchored like the controller: p_d(0) = FK(theta(0)).
 
-    (N, 3) points in F0; the node sends them as a line strip so a viewer shows where the hand
-    should go. At most ``max_points`` samples, evenly spaced in time.
+    Built before the first joint state arrives: building the task loads the compiled kinematics
+    and the trajectory modules, 1.0-1.4 s measured here. Done in robot_state_node's first state
+    callback, that stalled the node, and with it its DDS threads at the same SCHED_FIFO priority,
+    long enough for the sim's writer to drop ~0.5 s of states meant for it: a hole in /tf.
     """
-    from .controller import build_task
-    from .trajectories import make_trajectory
 
-    task = build_task(cfg)
-    p0 = task.kinematics.end_effector_position(np.asarray(q0, dtype=float))
-    trajectory = make_trajectory(cfg.trajectory, p0)
-    n = max(2, int(max_points))
-    t = np.linspace(0.0, float(cfg.experiment.duration), n)
-    return np.asarray(trajectory.position(t), dtype=float).reshape(n, 3)
+    def __init__(self, cfg) -> None:
+        from .controller import build_task
+        from .trajectories import make_trajectory
+
+        self.cfg = cfg
+        self._task = build_task(cfg)
+        self._make_trajectory = make_trajectory
+        self.points(np.zeros(len(cfg.robot.joint_names)), 2)  # the first call compiles or loads
+
+    def points(self, q0: Sequence[float], max_points: int = 2000) -> np.ndarray:
+        """(N, 3) points of p_d in F0 for an arm at ``q0``, at most ``max_points``, evenly spaced
+        in time; the node sends them as a line strip so a viewer shows where the hand should go."""
+        p0 = self._task.kinematics.end_effector_position(np.asarray(q0, dtype=float))
+        trajectory = self._make_trajectory(self.cfg.trajectory, p0)
+        n = max(2, int(max_points))
+        t = np.linspace(0.0, float(self.cfg.experiment.duration), n)
+        return np.asarray(trajectory.position(t), dtype=float).reshape(n, 3)
 
 
 class PatchedMessage:

@@ -17,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosnodes import Probe, stamp_s, start, start_lockstep, stderr_text, stop_all
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -211,8 +212,12 @@ def test_sim_holds_within_command_timeout_when_the_controller_dies(
     ctrl = start("controller", {"method": "kc", "rate": 100.0, "duration": 60.0}, ros_env, tmp_path)
     probe = Probe(ros_env)
     try:
-        applied = probe.subscribe(JointState, "/sim/applied_command")
-        states = probe.subscribe(JointState, "/joint_states")
+        # 60 s deep (two 500 Hz topics), and the waits below look at the newest message only: a
+        # probe that fell behind by more than a depth-100 queue (0.2 s here) once lost the sim's
+        # first zero commands and saw the hold 0.58 s after the kill, where the sim's log said 0.19
+        deep = QoSProfile(depth=30000, reliability=ReliabilityPolicy.RELIABLE)
+        applied = probe.subscribe(JointState, "/sim/applied_command", deep)
+        states = probe.subscribe(JointState, "/joint_states", deep)
         assert probe.spin_until(
             lambda: len(applied) > 50 and any(applied[-1][1].velocity), 60, alive=[sim, ctrl]
         ), "the controller never moved the arm"
@@ -222,7 +227,7 @@ def test_sim_holds_within_command_timeout_when_the_controller_dies(
         t_kill = time.time()
         ctrl.popen.wait(10)
         # by stamps: a loaded probe may take a while to receive what the sim sent in time
-        assert probe.spin_until(lambda: any(stamp_s(m) > t_kill + 0.8 for _, m in states), 20, alive=[sim]), (
+        assert probe.spin_until(lambda: stamp_s(states[-1][1]) > t_kill + 0.8, 20, alive=[sim]), (
             f"no joint state 0.8 s past the kill: {stderr_text(sim)[-600:]}"
         )
         probe.spin(0.2)  # the applied commands published with those states

@@ -195,6 +195,13 @@ def _check_tf_against_joint_states(contents, model: RobotModelTransforms) -> Non
     assert len(stamps) == len(set(stamps)) and len(states) >= 4.5 * len(admitted) > 1000
     assert len(stamps) >= 0.95 * len(admitted), (len(stamps), len(admitted))
     assert len(set(stamps) & set(admitted)) >= 0.95 * len(admitted)  # the same states chosen
+    # no hole: building the desired path in the first state callback once stalled /tf for 0.55 s
+    # (55 admitted states in a row without a transform) while the bag had the states
+    sent, hole, longest = set(stamps), 0, 0
+    for s in admitted:
+        hole = hole + 1 if s not in sent else 0
+        longest = max(longest, hole)
+    assert longest <= 25, f"{longest} admitted states in a row without a transform"
     # /tf and /joint_states are subscribed one after the other: transforms of states published
     # before the recorder's joint-state reader matched have no state in the bag, and only those
     unmatched = [s for s in stamps if s not in states]

@@ -34,7 +34,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
-from ..robot_state import PatchedMessage, RobotModelTransforms, StampThrottle, desired_path
+from ..robot_state import DesiredPath, PatchedMessage, RobotModelTransforms, StampThrottle
 from .common import LATCHED_QOS, STREAM_QOS, ParameterError, guarded, one_line, run_node
 from .fastmsg import message_template
 from .parameters import declare_schema, reject_unknown
@@ -118,6 +118,7 @@ class RobotStateNode(Node):
         self._throttle = StampThrottle(p.publish_frequency)
         self.realtime_priority = p.realtime_priority
         self._cfg = None
+        self._path: DesiredPath | None = None
         if self.experiment_file:
             from ..config import ConfigError, load_experiment
 
@@ -125,6 +126,7 @@ class RobotStateNode(Node):
                 self._cfg = load_experiment(self.experiment_file)
             except (ConfigError, OSError) as exc:
                 raise ParameterError("experiment_file", one_line(exc)) from None
+            self._path = DesiredPath(self._cfg)  # before any state: see DesiredPath
 
     # -- joint states -------------------------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
@@ -149,7 +151,7 @@ class RobotStateNode(Node):
         names = self._cfg.robot.joint_names
         if any(n not in positions for n in names):
             return
-        path = desired_path(self._cfg, [positions[n] for n in names], self.path_points)
+        path = self._path.points([positions[n] for n in names], self.path_points)
         marker = Marker(
             ns="baxter_ctc/desired_path", id=0, type=Marker.LINE_STRIP, action=Marker.ADD, frame_locked=False
         )
