@@ -8,7 +8,8 @@ sends, with :mod:`baxter_ctc.robot_state` doing the kinematics:
 * ``tf`` (tf2_msgs/TFMessage; ``/tf`` in the root namespace): one transform per URDF joint, parent -> child, for the joint
   states received, thinned by stamp to ``publish_frequency`` (:class:`~baxter_ctc.robot_state.StampThrottle`),
   each stamped with its state's stamp. Fixed joints go out with the moving ones so that one
-  topic is enough to draw the arm from a bag;
+  topic is enough to draw the arm from a bag. The states arrive as serialized bytes: of those
+  the throttle drops only the stamp is read (:func:`state_stamp_ns`);
 * ``desired_path`` (visualization_msgs/Marker, LINE_STRIP in the URDF's root frame): the
   experiment's p_d(t), anchored at FK of the first joint state (the arm is held still until the
   start; the controller anchors on the mean of its readings at rest, which through a noisy plant
@@ -24,12 +25,14 @@ Run: ``ros2 run baxter_ctc robot_state_node --ros-args -p experiment_file:=scler
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Point, TransformStamped
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker
@@ -53,6 +56,11 @@ STATE_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+
+#: Measured here (a 500 Hz JointState subscription alone, EventsExecutor): 22.5 % of a core when
+#: rclpy decodes every message, 13.1 % taking raw bytes; in a 500 Hz launch the node took 32-34 %.
+STATE_STAMP = struct.Struct("<iI")
 
 
 def _tf_message_class() -> Any:
@@ -94,7 +102,7 @@ class RobotStateNode(Node):
             self._tf_pub = self.create_publisher(tf_class, TF_TOPIC, STREAM_QOS)
             self._tf_bytes = _tf_template(tf_class, self.model.parents, self.model.children)
         self._js_sub = self.create_subscription(
-            JointState, self.joint_states_topic, guarded(self, self._on_joint_state), STATE_QOS
+            JointState, self.joint_states_topic, guarded(self, self._on_joint_state), STATE_QOS, raw=True
         )
         apply_realtime_priority(self, self.realtime_priority)
         self.get_logger().info(
@@ -129,17 +137,23 @@ class RobotStateNode(Node):
             self._path = DesiredPath(self._cfg)  # before any state: see DesiredPath
 
     # -- joint states -------------------------------------------------------------------------
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, raw: bytes) -> None:
+        """One serialized state: its stamp read from the bytes, the whole message decoded only
+        for a state that becomes a transform or the path (1 in 5 of the sim's; see STATE_STAMP)."""
+        self.states += 1
+        stamp_ns = state_stamp_ns(raw)
+        admitted = stamp_ns is not None and self._throttle.admit(stamp_ns)
+        if stamp_ns is not None and not admitted and (self._marker_sent or self._cfg is None):
+            return
+        msg = deserialize_message(raw, JointState)
         if len(msg.position) < len(msg.name):
             return  # a state without positions cannot place the links
-        self.states += 1
-        stamp = msg.header.stamp
-        admitted = self._throttle.admit(stamp.sec * 1_000_000_000 + stamp.nanosec)
-        if not admitted and (self._marker_sent or self._cfg is None):
-            return
+        if stamp_ns is None:  # not little-endian CDR: the stamp from the decoded message
+            stamp = msg.header.stamp
+            admitted = self._throttle.admit(stamp.sec * 1_000_000_000 + stamp.nanosec)
         positions = dict(zip(msg.name, msg.position))
         if admitted and self._tf_pub is not None:
-            self._publish_tf(positions, stamp)
+            self._publish_tf(positions, msg.header.stamp)
             self.transforms_sent += 1
         if not self._marker_sent and self._cfg is not None:
             self._publish_path(positions, msg.header.stamp)
@@ -168,6 +182,15 @@ class RobotStateNode(Node):
         self.get_logger().info(
             f"stopping ({reason}) after {self.states} joint states, {self.transforms_sent} on {TF_TOPIC}"
         )
+
+
+def state_stamp_ns(raw: bytes) -> int | None:
+    """header.stamp of a serialized JointState in ns, None unless little-endian plain CDR (what
+    rmw_fastrtps sends; the stamp is then the first field, right after the 4-byte encapsulation)."""
+    if len(raw) < 12 or raw[:2] != b"\x00\x01":
+        return None
+    sec, nanosec = STATE_STAMP.unpack_from(raw, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def _tf_template(tf_class: Any, parents: list[str], children: list[str]) -> PatchedMessage:
