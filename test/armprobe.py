@@ -20,6 +20,7 @@ from std_srvs.srv import Trigger
 
 from baxter_ctc.config import RobotSection
 from baxter_ctc.model import RIGHT_ARM_JOINTS
+from baxter_ctc.nodes.diagnostics import status_values
 
 Q0 = [0.5235987756, -0.5235987756, 1.0471975512, 0.7853981634, -1.0471975512, 0.7853981634, 0.0]
 FAST = "{type: thesis_4_9, amplitude: [0.015, 0.045, 0.030], period: 4.0}"  # 4 s period
@@ -195,11 +196,8 @@ def await_command_readers(probe: Probe, procs: list, expected: int = 2, timeout:
     status = probe.subscribe(DiagnosticArray, "/controller/status")
 
     def matched() -> int:
-        for _, arr in reversed(status):
-            for kv in arr.status[0].values:
-                if kv.key == "command_subscribers":
-                    return int(kv.value)
-        return 0
+        newest = (status_values(arr.status[0]) for _, arr in reversed(status))
+        return next((int(v["command_subscribers"]) for v in newest if "command_subscribers" in v), 0)
 
     def readers() -> int:
         return max(expected, len(probe.node.get_subscriptions_info_by_topic(CMD)))

@@ -13,6 +13,7 @@ from baxter_ctc.model import RIGHT_ARM_JOINTS
 from baxter_ctc.nodes.common import CommandCodec
 from baxter_ctc.nodes.fastmsg import (
     JointStatePositions,
+    header_stamp_ns,
     joint_state_template,
     message_template,
     split_stamp,
@@ -126,3 +127,16 @@ def test_templates_are_exact_cdr_for_an_independent_reader(fields: tuple[str, ..
     for k, field in enumerate(fields):
         np.testing.assert_array_equal(getattr(msg, field), values[7 * k : 7 * (k + 1)])
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (5, 7)
+
+
+def test_the_stamp_is_read_from_a_serialized_joint_state_without_decoding_it() -> None:
+    msg = JointState(name=["right_s0", "right_s1"], position=[0.1, -0.2], velocity=[0.0, 0.0])
+    msg.header.frame_id = "base"  # a string before the stamp would move it: it comes after
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1797323334, 787014696
+    raw = serialize_message(msg)
+    assert header_stamp_ns(raw) == 1797323334 * 10**9 + 787014696
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 0, 999_999_999
+    assert header_stamp_ns(serialize_message(msg)) == 999_999_999
+    # what it cannot read safely it leaves to the decoder: big-endian CDR, a cut message
+    assert header_stamp_ns(b"\x00\x00" + raw[2:]) is None
+    assert header_stamp_ns(raw[:11]) is None

@@ -21,6 +21,7 @@ from baxter_ctc.config import load_experiment
 from baxter_ctc.experiment import run_experiment
 from baxter_ctc.launch import is_bag_dir, metrics_from_bag
 from baxter_ctc.methods import registry
+from baxter_ctc.nodes.diagnostics import status_values
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DURATION = 10.0
@@ -342,7 +343,7 @@ def test_failed_solves_use_the_fallback_and_are_counted(ros_env: dict[str, str],
     assert f"{batch['fallbacks']} fallbacks" in log, log
     assert "tracking degraded" in log or "used the fallback" in log, log
     status = read_bag(bag).messages["/controller/status"][-1][1].status[0]
-    values = {kv.key: kv.value for kv in status.values}
+    values = status_values(status)
     assert values["fallbacks"] == str(batch["fallbacks"])
     assert values["degraded_steps"] == str(batch["degraded_steps"])
 

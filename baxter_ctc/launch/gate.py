@@ -138,10 +138,12 @@ class RosGraph:
         still missing."""
         from diagnostic_msgs.msg import DiagnosticArray
 
+        from ..nodes.diagnostics import status_values
+
         latest: dict[str, str] = {}
 
         def on_status(arr: Any) -> None:
-            latest.update({kv.key: kv.value for kv in arr.status[0].values})
+            latest.update(status_values(arr.status[0]))
 
         sub = self.node.create_subscription(
             DiagnosticArray, f"{self.namespace}/controller/status", on_status, 10

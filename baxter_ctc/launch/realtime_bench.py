@@ -87,13 +87,15 @@ def _controller_status(mcap_path: Path) -> dict[str, str]:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
+    from ..nodes.diagnostics import status_values
+
     last: dict[str, str] = {}
     with open(mcap_path, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for *_rest, decoded in reader.iter_decoded_messages(topics=[STATUS_TOPIC], log_time_order=True):
             for st in decoded.status:
                 if st.name.startswith("baxter_ctc") and st.name.endswith("controller: tracking"):
-                    last = {kv.key: kv.value for kv in st.values}
+                    last = status_values(st)
     return last
 
 

@@ -46,6 +46,12 @@ def make_status(name: str, level: int, message: str, values: Mapping[str, Any]) 
     return st
 
 
+def status_values(status: Any) -> dict[str, str]:
+    """The key/values of one DiagnosticStatus (rclpy's or a bag decoder's), the inverse of
+    :func:`make_status`: what the start gate, the bench and the tests read from ~/status."""
+    return {kv.key: kv.value for kv in status.values}
+
+
 class Diagnostics:
     """Publishes ``report()`` on /diagnostics every PERIOD_S of steady (wall) time."""
 

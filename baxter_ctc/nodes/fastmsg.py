@@ -29,6 +29,7 @@ Build = Callable[[Any, Any], Any]
 Shape = int | tuple[int, ...]
 _DOUBLE_SENTINEL = 0x5A5A0000 + 0.25
 _UINT_SENTINEL = 0x25A50000
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: sec, nanosec
 
 
 def message_template(build: Build, doubles: Shape, uints: Shape) -> PatchedMessage:
@@ -112,6 +113,16 @@ def split_stamp(stamp_ns: int) -> tuple[int, int]:
     return sec, nanosec
 
 
+def header_stamp_ns(raw: bytes) -> int | None:
+    """header.stamp in ns of a serialized message that starts with a std_msgs/Header (JointState),
+    None unless little-endian plain CDR (what rmw_fastrtps sends; the stamp is then the first
+    field, right after the 4-byte encapsulation), so that the caller decodes the message instead."""
+    if len(raw) < 12 or raw[:2] != b"\x00\x01":
+        return None
+    sec, nanosec = _STAMP.unpack_from(raw, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
 class JointStatePositions:
     """The stamp and the wanted joints' angles, read straight from a JointState's CDR bytes.
 
@@ -132,7 +143,7 @@ class JointStatePositions:
         """(stamp in ns, the wanted angles in the wanted order)."""
         if self._block is None or raw[12 : self._end] != self._block:
             self._learn_layout(raw)
-        sec, nanosec = struct.unpack_from("<iI", raw, 4)
+        sec, nanosec = _STAMP.unpack_from(raw, 4)  # _learn_layout checked the encoding
         (count,) = struct.unpack_from("<I", raw, self._count_at)
         if count != self._names:
             raise ValueError(f"joint state has {self._names} names but {count} positions")

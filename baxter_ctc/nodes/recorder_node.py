@@ -137,8 +137,8 @@ class RecorderNode(Node):
         self.stop_reason: str | None = None
         self._read_parameters()
         self._received = 0
-        self._subscribed: dict[str, str] = {}  # topic -> type
-        self._takers: list[tuple[Any, Callable[[bytes, dict[str, Any]], None]]] = []  # (sub, record)
+        #: topic -> (its raw subscription, the function that records one message of it)
+        self._subscribed: dict[str, tuple[Any, Callable[[bytes, dict[str, Any]], None]]] = {}
         self._skipped: set[str] = set()  # topics we cannot record (logged once)
         self._finished = False
         self.metadata: dict[str, Any] | None = None
@@ -260,8 +260,7 @@ class RecorderNode(Node):
                 message_lost=lambda info, t=topic: self.queue.note_lost(t, info.total_count_change)
             ),
         )
-        self._takers.append((sub, record))
-        self._subscribed[topic] = type_name
+        self._subscribed[topic] = (sub, record)
         self.get_logger().info(
             f"recording {topic} [{type_name}] ({qos.reliability.name.lower()}, "
             f"{qos.durability.name.lower()}, {len(publishers)} publisher(s))"
@@ -290,7 +289,7 @@ class RecorderNode(Node):
         wake-up took one message. The controller publishes its ~10 topics together each period,
         so one wake-up now takes them all; the executor then finds the others empty.
         """
-        for sub, record in self._takers:
+        for sub, record in self._subscribed.values():
             with sub.handle:
                 for _ in range(TAKE_BATCH):
                     taken = sub.handle.take_message(sub.msg_type, sub.raw)

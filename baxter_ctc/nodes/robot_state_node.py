@@ -9,7 +9,7 @@ sends, with :mod:`baxter_ctc.robot_state` doing the kinematics:
   states received, thinned by stamp to ``publish_frequency`` (:class:`~baxter_ctc.robot_state.StampThrottle`),
   each stamped with its state's stamp. Fixed joints go out with the moving ones so that one
   topic is enough to draw the arm from a bag. The states arrive as serialized bytes: of those
-  the throttle drops only the stamp is read (:func:`state_stamp_ns`);
+  the throttle drops only the stamp is read (:func:`~.fastmsg.header_stamp_ns`);
 * ``desired_path`` (visualization_msgs/Marker, LINE_STRIP in the URDF's root frame): the
   experiment's p_d(t), anchored at FK of the first joint state (the arm is held still until the
   start; the controller anchors on the mean of its readings at rest, which through a noisy plant
@@ -25,7 +25,6 @@ Run: ``ros2 run baxter_ctc robot_state_node --ros-args -p experiment_file:=scler
 
 from __future__ import annotations
 
-import struct
 from typing import Any
 
 from builtin_interfaces.msg import Time as TimeMsg
@@ -39,7 +38,7 @@ from visualization_msgs.msg import Marker
 
 from ..robot_state import DesiredPath, PatchedMessage, RobotModelTransforms, StampThrottle
 from .common import LATCHED_QOS, STREAM_QOS, ParameterError, guarded, one_line, run_node
-from .fastmsg import message_template
+from .fastmsg import header_stamp_ns, message_template
 from .parameters import declare_schema, reject_unknown
 from .scheduling import apply_realtime_priority
 from .settings import RobotStateNodeParams
@@ -56,11 +55,6 @@ STATE_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-
-
-#: Measured here (a 500 Hz JointState subscription alone, EventsExecutor): 22.5 % of a core when
-#: rclpy decodes every message, 13.1 % taking raw bytes; in a 500 Hz launch the node took 32-34 %.
-STATE_STAMP = struct.Struct("<iI")
 
 
 def _tf_message_class() -> Any:
@@ -139,9 +133,12 @@ class RobotStateNode(Node):
     # -- joint states -------------------------------------------------------------------------
     def _on_joint_state(self, raw: bytes) -> None:
         """One serialized state: its stamp read from the bytes, the whole message decoded only
-        for a state that becomes a transform or the path (1 in 5 of the sim's; see STATE_STAMP)."""
+        for a state that becomes a transform or the path (1 in 5 of the sim's 500 Hz).
+
+        Measured against a lone realtime sim at 500 Hz: the node took 24-26 % of a core when rclpy
+        decoded every state, 17-24 % this way."""
         self.states += 1
-        stamp_ns = state_stamp_ns(raw)
+        stamp_ns = header_stamp_ns(raw)
         admitted = stamp_ns is not None and self._throttle.admit(stamp_ns)
         if stamp_ns is not None and not admitted and (self._marker_sent or self._cfg is None):
             return
@@ -182,15 +179,6 @@ class RobotStateNode(Node):
         self.get_logger().info(
             f"stopping ({reason}) after {self.states} joint states, {self.transforms_sent} on {TF_TOPIC}"
         )
-
-
-def state_stamp_ns(raw: bytes) -> int | None:
-    """header.stamp of a serialized JointState in ns, None unless little-endian plain CDR (what
-    rmw_fastrtps sends; the stamp is then the first field, right after the 4-byte encapsulation)."""
-    if len(raw) < 12 or raw[:2] != b"\x00\x01":
-        return None
-    sec, nanosec = STATE_STAMP.unpack_from(raw, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 def _tf_template(tf_class: Any, parents: list[str], children: list[str]) -> PatchedMessage:
