@@ -49,6 +49,8 @@ from std_srvs.srv import Trigger
 from baxter_ctc.launch import write_params
 from baxter_ctc.nodes.sim_node import MAX_CATCH_UP_S
 
+SILENCE = "no joint state for"  # the controller's stale warning
+
 
 @pytest.mark.timeout(120)
 def test_skewed_stamps_then_silence_stop_within_three_periods(
@@ -58,6 +60,15 @@ def test_skewed_stamps_then_silence_stop_within_three_periods(
     The skew is logged once; the silence gives one warning and zeros within 3 T + 20 ms."""
     with kc_fed_by_probe(ros_env, tmp_path) as (ctrl, probe, cmds, pub):
         t_last = stream_states(probe, pub, 2.0, ahead_ns=5_000_000_000)
+        # the controller warns of a silence at most once a second (its Throttle(1.0)): a probe
+        # paused by load within the last second (a silence of its own) would hide the warning
+        # timed below, so stream on until a second without one has passed (CI, 46c75cb)
+        for _ in range(3):
+            if not [
+                ln for ln in stderr_text(ctrl).splitlines() if SILENCE in ln and log_time(ln) > t_last - 1.1
+            ]:
+                break
+            t_last = stream_states(probe, pub, 1.2, ahead_ns=5_000_000_000)
         probe.spin(0.5)
     running = [t for t, m in cmds if np.any(m.data) and t < t_last]
     assert len(running) > 50, "skewed (but live) stamps must still run the trajectory"
@@ -68,7 +79,7 @@ def test_skewed_stamps_then_silence_stop_within_three_periods(
     err = stderr_text(ctrl)
     assert err.count("ahead of this clock") == 1, err[-3000:]
     # one warning for this silence (a loaded machine may have made the probe pause before, too)
-    silence = [ln for ln in err.splitlines() if "no joint state for" in ln and log_time(ln) > t_last]
+    silence = [ln for ln in err.splitlines() if SILENCE in ln and log_time(ln) > t_last]
     assert len(silence) == 1, err[-3000:]
     # the reaction is timed on the controller's own clock (its warning goes with the zero); the
     # probe's receipt of the zero adds its own DDS and scheduling delay, printed for reference
