@@ -14,10 +14,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .config import ExperimentConfig
+from .config import ConfigError, ExperimentConfig
 from .constraints import build_constraints, drift_increment
 from .kernels import warm_task
-from .kinematics import Kinematics
+from .kinematics import Kinematics, RobotModelError
 from .methods import Reference, StepInfo, TrackingMethod, make_method
 from .predictor import StatePredictor
 from .servo_feedforward import ServoFeedforward
@@ -141,9 +141,14 @@ class TrajectoryClock:
 
 
 def build_task(cfg: ExperimentConfig, kinematics: Kinematics | None = None) -> TrackingTask:
-    kin = kinematics or Kinematics(
-        cfg.robot.urdf, joints=cfg.robot.joint_names, end_effector=cfg.robot.end_effector
-    )
+    """The task of ``cfg``: its arm (or ``kinematics``), constraints and manipulability link. A robot
+    setting the URDF cannot meet is a ConfigError naming it (robot.urdf, .joint_names, .end_effector)."""
+    try:
+        kin = kinematics or Kinematics(
+            cfg.robot.urdf, joints=cfg.robot.joint_names, end_effector=cfg.robot.end_effector
+        )
+    except RobotModelError as exc:
+        raise ConfigError(f"robot.{exc.setting}: {exc}") from None
     return TrackingTask(
         kin,
         build_constraints(cfg.constraints),

@@ -95,6 +95,16 @@ def _second_derivative_indices(k: int) -> tuple[np.ndarray, ...]:
     return idx
 
 
+class RobotModelError(ValueError):
+    """A robot setting the URDF cannot meet. ``setting`` names it (``urdf``, ``joint_names`` or
+    ``end_effector``, as in the experiment's ``robot`` section), so that the caller's one-line
+    error points at what to change rather than at a traceback."""
+
+    def __init__(self, setting: str, problem: str) -> None:
+        super().__init__(" ".join(problem.split()))
+        self.setting = setting
+
+
 @dataclass(frozen=True)
 class AttachedFrame:
     """A frame rigidly attached to link F_k (k = 1..n), at offset (R_off, p_off) from F_k."""
@@ -196,6 +206,35 @@ class KinematicState:
         return np.vstack((R.T @ J[:3], R.T @ J[3:]))
 
 
+def _chain_model(urdf_path: str | os.PathLike | None, joints: tuple[str, ...]):
+    """Pinocchio's model of the URDF, checked to be the serial chain of revolute joints ``joints``
+    in order (the Jacobians take each joint's axis as its frame's z)."""
+    if urdf_path and not os.path.isfile(urdf_path):
+        raise RobotModelError("urdf", f"no such file: {os.fspath(urdf_path)}")
+    try:
+        model = build_pinocchio_model(urdf_path)
+    except (RuntimeError, ValueError) as exc:
+        raise RobotModelError("urdf", str(exc)) from None
+    unknown = [j for j in joints if not model.existJointName(j)]
+    if unknown:
+        raise RobotModelError("joint_names", f"no joint named {', '.join(map(repr, unknown))} in the URDF")
+    n = len(joints)
+    if model.nq != n:
+        raise RobotModelError("urdf", f"the URDF has {model.nq} joints, expected the {n} of {list(joints)}")
+    if [model.getJointId(j) for j in joints] != list(range(1, n + 1)):
+        raise RobotModelError("joint_names", "the chain joints must be the URDF's movable joints in order")
+    for j in range(1, n + 1):
+        if model.joints[j].shortname() != "JointModelRZ":
+            raise RobotModelError(
+                "urdf", f"joint {model.names[j]!r}: expected a revolute joint about its z axis"
+            )
+        if model.parents[j] != j - 1:
+            raise RobotModelError(
+                "urdf", f"joint {model.names[j]!r}: expected the chain's previous joint as parent"
+            )
+    return model
+
+
 class Kinematics:
     """Kinematics of one arm chain of the URDF (default: Baxter's right arm to ``right_gripper``)."""
 
@@ -209,24 +248,19 @@ class Kinematics:
         import pinocchio as pin
 
         self._pin = pin
-        self.model = build_pinocchio_model(urdf_path)
         self.joint_names = tuple(joints)
         self.link_names = tuple(links)
         self.n = len(joints)
-        if self.model.nq != self.n:
-            raise ValueError(f"URDF has {self.model.nq} joints, expected the {self.n} of {joints}")
-        self._joint_ids = [self.model.getJointId(j) for j in joints]
-        if list(self._joint_ids) != list(range(1, self.n + 1)):
-            raise ValueError("the chain joints must be the URDF's movable joints in order")
-        for j in self._joint_ids:  # the Jacobians below take each joint axis as its frame's z
-            if self.model.joints[j].shortname() != "JointModelRZ":
-                raise ValueError(f"joint {self.model.names[j]!r}: expected a revolute joint about its z axis")
-            if self.model.parents[j] != j - 1:
-                raise ValueError(
-                    f"joint {self.model.names[j]!r}: expected the chain's previous joint as parent"
-                )
-        self.limits: JointLimits = read_limits(urdf_path, joints)
-        self.end_effector = self.attached_frame(end_effector)
+        self.model = _chain_model(urdf_path, self.joint_names)
+        self._joint_ids = list(range(1, self.n + 1))
+        try:
+            self.limits: JointLimits = read_limits(urdf_path, joints)
+        except ValueError as exc:
+            raise RobotModelError("joint_names", str(exc)) from None
+        try:
+            self.end_effector = self.attached_frame(end_effector)
+        except ValueError as exc:
+            raise RobotModelError("end_effector", str(exc)) from None
         #: each joint's fixed placement in its parent's frame, (rotation row-major, translation)
         self._chain = np.array(
             [

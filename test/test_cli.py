@@ -108,6 +108,24 @@ def test_run_writes_metrics_and_timeseries(tmp_path):
     assert "k_b: 500" in (out / "config.yaml").read_text()
 
 
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "robot.end_effector=right_hand_typo",
+            "robot.end_effector: no link named 'right_hand_typo' in the URDF",
+        ),
+        ("robot.urdf=/no/such/baxter.urdf", "robot.urdf: no such file: /no/such/baxter.urdf"),
+    ],
+)
+def test_run_rejects_a_robot_setting_the_urdf_cannot_meet(tmp_path, override, message):
+    """The schema cannot know the URDF's links: building the arm names the setting, in one line."""
+    p = _cli("run", "scleronomic", "--out", str(tmp_path / "x"), "--set", override, check=False)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [f"baxter-ctc run: {message}"]
+    assert not (tmp_path / "x").exists()
+
+
 def test_run_rejects_a_bad_override_in_one_line(tmp_path):
     p = _cli("run", "scleronomic", "--out", str(tmp_path / "x"), "--set", "methods.sqp.alpha=2", check=False)
     assert p.returncode == 2

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from baxter_ctc.kinematics import Kinematics, adjoint
+from baxter_ctc.kinematics import Kinematics, RobotModelError, adjoint
+from baxter_ctc.model import RIGHT_ARM_JOINTS
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +123,30 @@ def test_state_takes_any_float_array_of_the_angles(kin):
 def test_state_rejects_wrong_shape(kin):
     with pytest.raises(ValueError, match="7 joint angles"):
         kin.state(np.zeros(6))
+
+
+@pytest.mark.parametrize(
+    "change, setting, message",
+    [
+        (
+            {"joints": RIGHT_ARM_JOINTS[:5] + ("right_wX", "right_w2")},
+            "joint_names",
+            "no joint named 'right_wX'",
+        ),
+        (
+            {"joints": RIGHT_ARM_JOINTS[1::-1] + RIGHT_ARM_JOINTS[2:]},
+            "joint_names",
+            "movable joints in order",
+        ),
+        ({"end_effector": "right_hand_typo"}, "end_effector", "no link named 'right_hand_typo'"),
+        ({"end_effector": "torso"}, "end_effector", "does not move with the arm"),
+        ({"urdf_path": "/no/such/baxter.urdf"}, "urdf", "no such file"),
+    ],
+)
+def test_a_chain_the_urdf_cannot_give_names_the_setting(change, setting, message):
+    with pytest.raises(RobotModelError, match=message) as err:
+        Kinematics(**change)
+    assert err.value.setting == setting
 
 
 def test_point_derivatives_equal_the_point_by_point_ones(kin):

@@ -92,6 +92,26 @@ def test_unknown_keys_exit_2_naming_them_and_the_nearest_key(ros_env: dict[str, 
     assert not (tmp_path / "recorder_bag").exists()
 
 
+@pytest.mark.timeout(120)
+def test_a_link_the_urdf_lacks_exits_2_naming_the_setting(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """An experiment whose end effector is misspelt passes the schema (it cannot know the URDF):
+    the two nodes that build the arm from it still refuse it in one line, before any message."""
+    cfg = yaml.safe_load((Path(__file__).parents[1] / "config/experiments/scleronomic.yaml").read_text())
+    cfg.setdefault("robot", {})["end_effector"] = "right_hand_typo"
+    experiment = tmp_path / "typo.yaml"
+    experiment.write_text(yaml.safe_dump(cfg))
+    problem = "no link named 'right_hand_typo' in the URDF"
+    expected = {
+        "controller": f"controller: invalid parameter 'robot.end_effector': {problem}",
+        "robot_state": f"robot_state: invalid parameter 'experiment_file': robot.end_effector: {problem}",
+    }
+    procs = {n: start(n, {"experiment_file": str(experiment)}, ros_env, tmp_path / n) for n in expected}
+    for node, proc in procs.items():
+        rc = proc.popen.wait(90)
+        lines = [ln for ln in stderr_text(proc).splitlines() if ln.strip()]
+        assert (rc, lines) == (2, [expected[node]]), node
+
+
 # -- ros2 param dump -> --params-file ------------------------------------------------------------
 def _python(v: ParameterValue) -> Any:
     """A ParameterValue as ros2param's dump writes it."""

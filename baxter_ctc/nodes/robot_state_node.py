@@ -126,9 +126,9 @@ class RobotStateNode(Node):
 
             try:
                 self._cfg = load_experiment(self.experiment_file)
+                self._path = DesiredPath(self._cfg)  # before any state: see DesiredPath
             except (ConfigError, OSError) as exc:
                 raise ParameterError("experiment_file", one_line(exc)) from None
-            self._path = DesiredPath(self._cfg)  # before any state: see DesiredPath
 
     # -- joint states -------------------------------------------------------------------------
     def _on_joint_state(self, raw: bytes) -> None:
