@@ -91,6 +91,36 @@ def test_skewed_stamps_then_silence_stop_within_three_periods(
     assert delay <= 3 * T + 0.02
 
 
+def zero_warnings(ctrl: Any) -> list[str]:
+    """The controller's warnings that its states went stale (the stamps' age or the receipt time,
+    whichever shows it first, is their text), with any count of unreported ones."""
+    return [ln for ln in stderr_text(ctrl).splitlines() if ln.endswith(("sending zero velocity", "report)"))]
+
+
+@pytest.mark.timeout(120)
+def test_silences_within_a_second_of_a_warning_are_counted_in_the_next(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """The stale warning is throttled to one a second, but a silence it does not report is not
+    lost: the next warning says how many began since the last one."""
+    with kc_fed_by_probe(ros_env, tmp_path) as (ctrl, probe, _cmds, pub):
+        stream_states(probe, pub, 1.5)
+        for _ in range(2):  # two silences of 10 T, the second within the first's second
+            probe.spin(0.1)
+            stream_states(probe, pub, 0.2)
+        t_last = stream_states(probe, pub, 1.2)
+        for _ in range(3):  # then a silence once a second without a warning has passed (as above)
+            if not [ln for ln in zero_warnings(ctrl) if log_time(ln) > t_last - 1.1]:
+                break
+            t_last = stream_states(probe, pub, 1.2)
+        probe.spin(0.5)
+    warned = zero_warnings(ctrl)
+    assert warned and log_time(warned[-1]) > t_last, warned
+    # a load pause of the probe's own may add a silence, never remove one: at least the second
+    counted = [int(ln.split(" more episodes")[0].rsplit("(", 1)[1]) for ln in warned if "more episodes" in ln]
+    assert counted and len(warned) + sum(counted) >= 3, warned
+
+
 RESUME_WITHIN_S = 10.0  # after a stall, the time the tests give the run to make its 50 steps
 
 

@@ -123,7 +123,8 @@ class HoldsMixin:
             self._hold_output(self.get_clock().now().nanoseconds)
 
     def _report_fault(self, fault: str | None) -> None:
-        """One warning when the inputs go bad, one line when they are good again."""
+        """One warning when the inputs go bad, one line when they are good again; episodes that
+        begin within a second of a warned one are counted in the next warning, not lost."""
         if fault is None:
             if self._fault is not None and self._fault_warned:
                 self.get_logger().info(
@@ -132,11 +133,13 @@ class HoldsMixin:
                 )
             self._fault = None
             return
-        if self._fault is None:
+        if self._fault is None:  # a new episode: at most one warning a second, counting the rest
             self._fault = fault
-            self._fault_warned = self._throttle("stale") is not None
+            suppressed = self._throttle("stale")
+            self._fault_warned = suppressed is not None
             if self._fault_warned:
-                self.get_logger().warning(f"{fault}: sending zero velocity")
+                more = f" ({suppressed} more episodes since the last report)" if suppressed else ""
+                self.get_logger().warning(f"{fault}: sending zero velocity{more}")
 
     def _hold_output(self, stamp: int) -> None:
         """Zero velocity for this period; the core pauses its trajectory clock and limiter."""
