@@ -7,6 +7,7 @@ test; a probe node in the test process plays the missing parts.
 from __future__ import annotations
 
 import math
+import re
 import signal
 import time
 from pathlib import Path
@@ -196,18 +197,32 @@ def test_stale_joint_states_give_zero_velocity(ros_env: dict[str, str], tmp_path
     assert "sending zero velocity" in stderr_text(ctrl)
 
 
+def dds_stall_s(sim_log: str, t_kill: float) -> float:
+    """The wall time the realtime sim says it skipped ("sim lags the wall clock by N ms") in
+    warnings logged within 1.5 s after t_kill: what a publish blocked in DDS cost it."""
+    lost = 0.0
+    for line in sim_log.splitlines():
+        m = re.search(r"\] \[(\d+\.\d+)\] \[sim\]: sim lags the wall clock by (\d+) ms", line)
+        if m and t_kill < float(m.group(1)) < t_kill + 1.5:
+            lost += int(m.group(2)) * 1e-3
+    return lost
+
+
 @pytest.mark.timeout(90)
 def test_sim_holds_within_command_timeout_when_the_controller_dies(
     ros_env: dict[str, str], tmp_path: Path
 ) -> None:
     """SIGKILL the controller mid-motion: the sim holds command_timeout later (sim time).
 
-    Over UDP: with Fast DDS's shared-memory transport, a writer whose reader process was killed
-    can block for its port health check, healthy_check_timeout_ms = 1 s (measured: the sim
-    published nothing from 0.04 s to 1.00 s after the kill in 2 of 25 loaded runs, 0 of 25 over
-    UDP; README, Safety). That stall is DDS's, not the sim's timeout, which this test is about.
+    With Fast DDS's shared-memory transport, a writer whose reader process was killed can block
+    for its port health check, healthy_check_timeout_ms = 1 s (README, sim_node). That stall is
+    DDS's, not the sim's timeout, which this test is about. It cannot be avoided here: under
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, rmw_fastrtps keeps shared memory whatever
+    FASTDDS_BUILTIN_TRANSPORTS or an XML profile says (its segments stay mapped; measured
+    2026-12-24; this test used to set UDPv4, and 2d72cc1's fresh clone saw the sim stall 0.952 s
+    at the kill). So the time the sim reports it lost ("skipping ahead") right after the kill is
+    allowed on top, and the hold must still come within the timeout after the stall.
     """
-    ros_env = {**ros_env, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
     sim = start("sim", {"mode": "realtime", "command_timeout": 0.2}, ros_env, tmp_path)
     ctrl = start("controller", {"method": "kc", "rate": 100.0, "duration": 60.0}, ros_env, tmp_path)
     probe = Probe(ros_env)
@@ -236,8 +251,11 @@ def test_sim_holds_within_command_timeout_when_the_controller_dies(
         assert zero, (
             f"the sim never held; last applied (stamp - kill, moving): {last}; {stderr_text(sim)[-600:]}"
         )
-        assert zero[0] - t_kill <= 0.2 + 0.03, f"held {zero[0] - t_kill:.3f} s after the kill"
-        print(f"\nsim held {zero[0] - t_kill:.3f} s after the controller was killed")
+        stall = dds_stall_s(stderr_text(sim), t_kill)
+        assert zero[0] - t_kill <= 0.2 + 0.03 + stall, (
+            f"held {zero[0] - t_kill:.3f} s after the kill (the sim lost {stall:.3f} s in DDS)"
+        )
+        print(f"\nsim held {zero[0] - t_kill:.3f} s after the controller was killed (stalled {stall:.3f} s)")
         still = [m for _, m in states if stamp_s(m) > zero[0] + 0.1]
         assert still and max(abs(v) for m in still for v in m.velocity) < 1e-3
         assert sim.returncode is None
