@@ -252,7 +252,6 @@ class Kinematics:
         self.link_names = tuple(links)
         self.n = len(joints)
         self.model = _chain_model(urdf_path, self.joint_names)
-        self._joint_ids = list(range(1, self.n + 1))
         try:
             self.limits: JointLimits = read_limits(urdf_path, joints)
         except ValueError as exc:
@@ -265,7 +264,7 @@ class Kinematics:
         self._chain = np.array(
             [
                 np.concatenate((X.rotation.ravel(), X.translation))
-                for X in (self.model.jointPlacements[j] for j in self._joint_ids)
+                for X in self.model.jointPlacements[1 : self.n + 1]  # _chain_model: joints 1..n
             ]
         )
 

@@ -7,13 +7,13 @@ test; a probe node in the test process plays the missing parts.
 from __future__ import annotations
 
 import math
-import re
 import signal
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from armprobe import log_time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -200,12 +200,12 @@ def test_stale_joint_states_give_zero_velocity(ros_env: dict[str, str], tmp_path
 def dds_stall_s(sim_log: str, t_kill: float) -> float:
     """The wall time the realtime sim says it skipped ("sim lags the wall clock by N ms") in
     warnings logged within 1.5 s after t_kill: what a publish blocked in DDS cost it."""
-    lost = 0.0
-    for line in sim_log.splitlines():
-        m = re.search(r"\] \[(\d+\.\d+)\] \[sim\]: sim lags the wall clock by (\d+) ms", line)
-        if m and t_kill < float(m.group(1)) < t_kill + 1.5:
-            lost += int(m.group(2)) * 1e-3
-    return lost
+    lags = [ln for ln in sim_log.splitlines() if "sim lags the wall clock by" in ln]
+    return sum(
+        int(ln.split("clock by ")[1].split(" ms")[0]) * 1e-3
+        for ln in lags
+        if t_kill < log_time(ln) < t_kill + 1.5
+    )
 
 
 @pytest.mark.timeout(90)

@@ -52,6 +52,26 @@ from baxter_ctc.nodes.sim_node import MAX_CATCH_UP_S
 SILENCE = "no joint state for"  # the controller's stale warning
 
 
+def zero_warnings(ctrl: Any) -> list[str]:
+    """The controller's warnings that its states went stale (the stamps' age or the receipt time,
+    whichever shows it first, is their text), with any count of unreported ones."""
+    return [ln for ln in stderr_text(ctrl).splitlines() if ln.endswith(("sending zero velocity", "report)"))]
+
+
+def stream_past_warnings(probe: Probe, pub: Any, ctrl: Any, t_last: float, ahead_ns: int = 0) -> float:
+    """Stream on, 1.2 s at a time and at most 3 times, while the controller's last stale warning
+    is under 1.1 s old; the wall time of the last state.
+
+    The controller warns at most once a second (its Throttle(1.0)): a probe paused by load within
+    the last second (a silence of its own) would hide the warning of a silence timed next (CI,
+    46c75cb)."""
+    for _ in range(3):
+        if not [ln for ln in zero_warnings(ctrl) if log_time(ln) > t_last - 1.1]:
+            break
+        t_last = stream_states(probe, pub, 1.2, ahead_ns=ahead_ns)
+    return t_last
+
+
 @pytest.mark.timeout(120)
 def test_skewed_stamps_then_silence_stop_within_three_periods(
     ros_env: dict[str, str], tmp_path: Path
@@ -60,15 +80,7 @@ def test_skewed_stamps_then_silence_stop_within_three_periods(
     The skew is logged once; the silence gives one warning and zeros within 3 T + 20 ms."""
     with kc_fed_by_probe(ros_env, tmp_path) as (ctrl, probe, cmds, pub):
         t_last = stream_states(probe, pub, 2.0, ahead_ns=5_000_000_000)
-        # the controller warns of a silence at most once a second (its Throttle(1.0)): a probe
-        # paused by load within the last second (a silence of its own) would hide the warning
-        # timed below, so stream on until a second without one has passed (CI, 46c75cb)
-        for _ in range(3):
-            if not [
-                ln for ln in stderr_text(ctrl).splitlines() if SILENCE in ln and log_time(ln) > t_last - 1.1
-            ]:
-                break
-            t_last = stream_states(probe, pub, 1.2, ahead_ns=5_000_000_000)
+        t_last = stream_past_warnings(probe, pub, ctrl, t_last, ahead_ns=5_000_000_000)
         probe.spin(0.5)
     running = [t for t, m in cmds if np.any(m.data) and t < t_last]
     assert len(running) > 50, "skewed (but live) stamps must still run the trajectory"
@@ -91,12 +103,6 @@ def test_skewed_stamps_then_silence_stop_within_three_periods(
     assert delay <= 3 * T + 0.02
 
 
-def zero_warnings(ctrl: Any) -> list[str]:
-    """The controller's warnings that its states went stale (the stamps' age or the receipt time,
-    whichever shows it first, is their text), with any count of unreported ones."""
-    return [ln for ln in stderr_text(ctrl).splitlines() if ln.endswith(("sending zero velocity", "report)"))]
-
-
 @pytest.mark.timeout(120)
 def test_silences_within_a_second_of_a_warning_are_counted_in_the_next(
     ros_env: dict[str, str], tmp_path: Path
@@ -108,12 +114,8 @@ def test_silences_within_a_second_of_a_warning_are_counted_in_the_next(
         for _ in range(2):  # two silences of 10 T, the second within the first's second
             probe.spin(0.1)
             stream_states(probe, pub, 0.2)
-        t_last = stream_states(probe, pub, 1.2)
-        for _ in range(3):  # then a silence once a second without a warning has passed (as above)
-            if not [ln for ln in zero_warnings(ctrl) if log_time(ln) > t_last - 1.1]:
-                break
-            t_last = stream_states(probe, pub, 1.2)
-        probe.spin(0.5)
+        t_last = stream_past_warnings(probe, pub, ctrl, stream_states(probe, pub, 1.2))
+        probe.spin(0.5)  # then a silence once a second without a warning has passed
     warned = zero_warnings(ctrl)
     assert warned and log_time(warned[-1]) > t_last, warned
     # a load pause of the probe's own may add a silence, never remove one: at least the second
