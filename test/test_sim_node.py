@@ -104,8 +104,14 @@ def test_bad_commands_are_rejected_and_the_sim_holds(ros_env: dict[str, str], tm
             for data in bad:
                 cmd.publish(Float64MultiArray(data=data))
             probe.spin(0.02)
-        late = [m for t, m in applied if t > t_bad + 0.35]
-        assert late and all(not any(m.velocity) for m in late), "the sim must hold after the timeout"
+        # by stamp, the sim's clock: a state the probe receives late in a burst was applied early
+        late = [(t, m) for t, m in applied if stamp_s(m) > t_bad + 0.35]
+        moving = [
+            f"stamp {stamp_s(m) - t_bad:+.3f} s, received {t - t_bad:+.3f} s"
+            for t, m in late
+            if any(m.velocity)
+        ]
+        assert late and not moving, f"the sim must hold after the timeout (t_bad +0.35 s): {moving[:3]}"
         send_for(0.3, good)  # (also receives the states stamped up to t_bad + 1.0 s)
         # counted by stamp (the sim's clock), not by receipt: a loaded probe receives in bursts
         during = [m for _, m in states if t_bad + 0.5 < stamp_s(m) < t_bad + 1.0]
