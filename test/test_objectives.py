@@ -5,6 +5,8 @@ files; the figures are the issue's acceptance figures, over shorter durations wh
 """
 
 import logging
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -134,6 +136,22 @@ def _replay_with_slsqp(sets: list[str], r, extra: list[str]):
         yield k, ctrl.step(s.q[k], s.t[k]).u, ctrl.method, ctrl.method.task.evaluate(s.q[k])
 
 
+def _slsqp_chunk(sets: list[str], extra: list[str], q, t, u, k0: int, k1: int) -> list[tuple]:
+    """Steps k0..k1-1 of :func:`_replay_with_slsqp`, from a fresh controller: (SLSQP's command,
+    max |J_e| and max |A| in column 7). A replay step depends only on the recorded state, time
+    and command in force, so a chunk gives the same commands bit for bit as the whole replay
+    (checked 2026-12-25: steps 40-69 alone against 0-69, difference 0.0)."""
+    ctrl = Controller(load_experiment("scleronomic", sets + ["methods.sqp.solver=slsqp", *extra]), "sqp")
+    ctrl.start(q[0])
+    out = []
+    for k in range(k0, k1):
+        ctrl.limiter.u_prev = u[k - 1].copy() if k else np.zeros(7)  # the command in force
+        u_k = ctrl.step(q[k], t[k]).u
+        ts = ctrl.method.task.evaluate(q[k])
+        out.append((u_k, float(np.max(np.abs(ts.J_e[:3, 6]))), float(np.max(np.abs(ts.A[:, 6])))))
+    return out
+
+
 def test_damping_0_with_the_default_solver_gives_slsqps_commands():
     """Issue 8: the undamped objective (damping 0, everything else shipped) with our SQP loop:
     no fallback, and replayed step by step on its own states SLSQP (converged tightly: up to 500
@@ -144,17 +162,32 @@ def test_damping_0_with_the_default_solver_gives_slsqps_commands():
     Joint 7 is left out of the comparison because no solver can pin it down: the gripper point
     lies on w2's axis, so its column of J_e and of A is zero (checked) and u_7 changes neither
     the tracking, the constraint nor w_b, w_r. The undamped optimum is a segment in u_7; SLSQP
-    stops anywhere on it (up to the trust region's 0.1 rad/s), our loop keeps u_7 where it was."""
+    stops anywhere on it (up to the trust region's 0.1 rad/s), our loop keeps u_7 where it was.
+
+    The replay is the suite's costliest part (SLSQP's line search evaluates the task about 1260
+    times a step at this ftol: 156 s for the 800 steps in one process), so its chunks run in two
+    processes, every step still compared."""
     sets = ["methods.sqp.damping=0"]
+    extra = ["methods.sqp.max_iter=500", "methods.sqp.ftol=1e-16"]
     r = run_experiment(load_experiment("scleronomic", sets), "sqp")
     assert r.metrics["fallbacks"] == 0 and r.metrics["degraded_steps"] == 0
+    s = r.series
+    n = s.t.size - 1
+    bounds = np.linspace(0, n, 9).astype(int)
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        chunks = [
+            pool.submit(_slsqp_chunk, sets, extra, s.q, s.t, s.u, int(a), int(b))
+            for a, b in zip(bounds[:-1], bounds[1:])
+        ]
+        replay = [row for c in chunks for row in c.result()]
+    assert len(replay) == n
     worst = 0.0
-    for k, u, _, ts in _replay_with_slsqp(sets, r, ["methods.sqp.max_iter=500", "methods.sqp.ftol=1e-16"]):
-        assert np.max(np.abs(ts.J_e[:3, 6])) < 1e-12 and np.max(np.abs(ts.A[:, 6])) < 1e-12, k
-        worst = max(worst, float(np.max(np.abs(u[:6] - r.series.u[k, :6]))))
-        assert worst <= 1e-4, (k, u - r.series.u[k])
-    assert np.max(np.abs(r.series.u[:, 6])) < 1e-9  # the undetermined u_7 never moves from rest
-    print(f"\nlargest |u_osqp - u_slsqp| over joints 1-6, 800 steps: {worst:.2e} rad/s")
+    for k, (u, je7, a7) in enumerate(replay):
+        assert je7 < 1e-12 and a7 < 1e-12, k
+        worst = max(worst, float(np.max(np.abs(u[:6] - s.u[k, :6]))))
+        assert worst <= 1e-4, (k, u - s.u[k])
+    assert np.max(np.abs(s.u[:, 6])) < 1e-9  # the undetermined u_7 never moves from rest
+    print(f"\nlargest |u_osqp - u_slsqp| over joints 1-6, {n} steps: {worst:.2e} rad/s")
 
 
 def test_raw_undamped_objective_osqp_is_never_worse_than_slsqp():
