@@ -124,32 +124,27 @@ def test_thesis_setting_runs(method, settings, duration):
     assert m["fallbacks"] == 0 and m["degraded_steps"] <= 0.01 * m["samples"]
 
 
-def _replay_with_slsqp(sets: list[str], r, extra: list[str]):
-    """Each step of run r solved again by SLSQP on the same measured state and command in force.
+def _replay_with_slsqp(sets: list[str], extra: list[str], q, t, u, k0: int = 0, k1: int | None = None):
+    """Steps k0..k1-1 of a run (its states q, times t, commands u) solved again by SLSQP on the
+    same measured state and command in force, from a fresh controller.
 
+    A step depends only on those, so a chunk gives the same commands bit for bit as the whole
+    replay (checked 2026-12-25: steps 40-69 alone against 0-69, difference 0.0).
     Yields (k, SLSQP's command, the method, the task state at theta_k)."""
     ctrl = Controller(load_experiment("scleronomic", sets + ["methods.sqp.solver=slsqp", *extra]), "sqp")
-    s = r.series
-    ctrl.start(s.q[0])
-    for k in range(s.t.size - 1):
-        ctrl.limiter.u_prev = s.u[k - 1].copy() if k else np.zeros(7)  # the command in force
-        yield k, ctrl.step(s.q[k], s.t[k]).u, ctrl.method, ctrl.method.task.evaluate(s.q[k])
+    ctrl.start(q[0])
+    for k in range(k0, t.size - 1 if k1 is None else k1):
+        ctrl.limiter.u_prev = u[k - 1].copy() if k else np.zeros(7)  # the command in force
+        yield k, ctrl.step(q[k], t[k]).u, ctrl.method, ctrl.method.task.evaluate(q[k])
 
 
 def _slsqp_chunk(sets: list[str], extra: list[str], q, t, u, k0: int, k1: int) -> list[tuple]:
-    """Steps k0..k1-1 of :func:`_replay_with_slsqp`, from a fresh controller: (SLSQP's command,
-    max |J_e| and max |A| in column 7). A replay step depends only on the recorded state, time
-    and command in force, so a chunk gives the same commands bit for bit as the whole replay
-    (checked 2026-12-25: steps 40-69 alone against 0-69, difference 0.0)."""
-    ctrl = Controller(load_experiment("scleronomic", sets + ["methods.sqp.solver=slsqp", *extra]), "sqp")
-    ctrl.start(q[0])
-    out = []
-    for k in range(k0, k1):
-        ctrl.limiter.u_prev = u[k - 1].copy() if k else np.zeros(7)  # the command in force
-        u_k = ctrl.step(q[k], t[k]).u
-        ts = ctrl.method.task.evaluate(q[k])
-        out.append((u_k, float(np.max(np.abs(ts.J_e[:3, 6]))), float(np.max(np.abs(ts.A[:, 6])))))
-    return out
+    """:func:`_replay_with_slsqp` over k0..k1-1 in a worker process: (SLSQP's command, max |J_e|
+    and max |A| in column 7), which pickle where the method and task state would not."""
+    return [
+        (u_k, float(np.max(np.abs(ts.J_e[:3, 6]))), float(np.max(np.abs(ts.A[:, 6]))))
+        for _, u_k, _, ts in _replay_with_slsqp(sets, extra, q, t, u, k0, k1)
+    ]
 
 
 def test_damping_0_with_the_default_solver_gives_slsqps_commands():
@@ -197,8 +192,9 @@ def test_raw_undamped_objective_osqp_is_never_worse_than_slsqp():
     sets = ["methods.sqp.normalisation=raw", "methods.sqp.damping=0", "methods.sqp.alpha=0"]
     r = run_experiment(load_experiment("scleronomic", sets), "sqp", duration=10.0)
     assert r.metrics["fallbacks"] == 0 and r.metrics["degraded_steps"] <= 0.01 * r.metrics["samples"]
-    for k, u, m, _ in _replay_with_slsqp(sets, r, ["methods.sqp.max_iter=100"]):
-        F = [m._objective(m.task.evaluate(r.series.q[k] + v * m.T))[0] for v in (u, r.series.u[k])]
+    s = r.series
+    for k, u, m, _ in _replay_with_slsqp(sets, ["methods.sqp.max_iter=100"], s.q, s.t, s.u):
+        F = [m._objective(m.task.evaluate(s.q[k] + v * m.T))[0] for v in (u, s.u[k])]
         assert F[1] >= F[0] - 1e-9 * abs(F[0]), (k, F)
 
 
