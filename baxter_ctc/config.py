@@ -278,6 +278,17 @@ class ExperimentConfig:
         "starts ceil(d_c / T) periods before t = 0, so its first command acts at t = 0",
         unit="s",
     )
+    catch_up_acceleration: float = setting(
+        10.0,
+        doc="a_c: after a stall or a hold the tracking feedback asks for no more than the arm "
+        "can be given: a closed form (KC, DLS) for the braking speed sqrt(2 a_c |e_p|), from "
+        "which a_c stops the arm within the error; an optimiser (QP, SQP) for the speed a_c "
+        "gives in one period. Smaller errors are fed back as they are: below 2 a_c T^2 or "
+        "a_c T^2 (50 or 25 mm at the thesis' T = 0.05 s, 20 or 10 um at 1 kHz); 0: no cap",
+        unit="m/s^2",
+        lo=0.0,
+        hi=1000.0,
+    )
     servo_feedforward: float = setting(
         0.0,
         doc="gain g of the servo feed-forward u = v + g K_v^-1 M(theta) (v - v_prev) / T, "

@@ -44,6 +44,9 @@ class ControlOutput:
     finished: bool = False
     extra: dict = field(default_factory=dict)
     state: TaskState | None = None  # the task at the angles planned from (the batch's metrics reuse it)
+    #: How far past the state's own time the step planned (s): the state's age plus d_c under
+    #: delay compensation, 0 without it. The trajectory time at the state's stamp is t - ahead.
+    ahead: float = 0.0
 
 
 class CommandRateLimiter:
@@ -195,6 +198,7 @@ class Controller:
         self.predictor = self._make_predictor()
         self.clock = TrajectoryClock(self.T)
         self.limiter = CommandRateLimiter(cfg.robot.max_acceleration, self.T, self.task.n)
+        self.caught_up = 0  # periods whose feedback error was capped (:meth:`_catch_up`)
         self.method.set_rate_limit(cfg.robot.max_acceleration)  # it plans within the limiter
         self.feedforward = ServoFeedforward(
             kin.model, cfg.sim.kv, cfg.sim.armature, self.T, cfg.servo_feedforward
@@ -305,9 +309,11 @@ class Controller:
         """
         if not self.started:
             self.start(q)
+        t_state = t
         q, t, now = self._compensate(np.asarray(q, dtype=float), t, now)
+        ahead = t - t_state
         if t < -LEAD_SNAP and self.lead_time():  # it acts before the trajectory starts: wait
-            return self._lead_in_output(q, t, now)
+            return self._lead_in_output(q, t, now, ahead)
         ts = self.task.evaluate(q, gradients=self._needs_gradients())
         t = self._trajectory_time(t, ts.p_e)  # t less the time spent held
         self._integrate_drift(q, ts.A, t)
@@ -323,7 +329,7 @@ class Controller:
         else:
             self.method.u_prev = self.limiter.u_prev.copy()  # the command in force (zero after a hold)
             self.method.secondary_weight = soft_start_weight(t, self.T, self.cfg.manipulability.ramp_time)
-            u, info = self.method.step(q, ts, ref)
+            u, info = self.method.step(q, ts, self._catch_up(ref, ts.p_e))
         v_prev = self.limiter.u_prev  # the plan in force; the limiter rebinds it, never writes into it
         u = self._limit_rate(u, finished)
         self._record(now, u)  # the predictor's model: the arm follows the plan
@@ -341,6 +347,7 @@ class Controller:
             w_r=ts.w_r,
             finished=finished,
             state=ts,
+            ahead=ahead,
         )
 
     # -- delay compensation -------------------------------------------------------------------
@@ -359,7 +366,7 @@ class Controller:
             return 0.0
         return math.ceil(delay / self.T - 1e-9) * self.T
 
-    def _lead_in_output(self, q: np.ndarray, horizon: float, now: float) -> ControlOutput:
+    def _lead_in_output(self, q: np.ndarray, horizon: float, now: float, ahead: float) -> ControlOutput:
         """Zero command for a period that ends before the trajectory starts (see lead_time)."""
         u = np.zeros(self.task.n)
         self.limiter.reset()
@@ -380,6 +387,7 @@ class Controller:
             w_b=ts.w_b,
             w_r=ts.w_r,
             state=ts,
+            ahead=ahead,
         )
 
     def command_delay(self) -> float | None:
@@ -437,6 +445,33 @@ class Controller:
         cand = np.linspace(lo, hi, n + 1)
         d = np.linalg.norm(self.trajectory.position(cand) - p_e, axis=1)
         return clock.resume_at(t, float(cand[int(np.argmax(d <= d.min() + RESUME_TOLERANCE))]))
+
+    def _catch_up(self, ref: Reference, p_e: np.ndarray) -> Reference:
+        """The reference the method tracks: the error e_p = p_d - p_e capped at r (direction kept).
+
+        Why: a stall or a hold leaves the arm behind by far more than a period's worth, and a
+        feedback that closes c of it each period asks for c e_p / T, a speed step the rate limiter
+        spreads over many periods; with a period or two of state delay on top, that saturated loop
+        swings at the rate limit instead of settling (KC at 1 kHz, states two periods old, a 57 ms
+        stall: 10-13 mm). The cap keeps the demand reachable, by the method's kind:
+
+        * a closed form (KC, DLS) clips an unreachable command and still heads for the target, so
+          it may ask for the braking speed sqrt(2 a_c |e_p|), from which a_c stops the arm within
+          the error: r = T sqrt(2 a_c |e_p|);
+        * an optimiser (QP, SQP) meets an unreachable demand with the elastic step, which recovers
+          slowly, so it is asked for no more than a_c gives in one period: r = a_c T^2.
+
+        p_d and p_d(t + T) move together, so the SQP's target keeps its feed-forward.
+        """
+        a_c = self.cfg.catch_up_acceleration
+        e = ref.p_d - p_e
+        norm = math.sqrt(float(e @ e))
+        r = self.T * math.sqrt(2.0 * a_c * norm) if self.method.closed_form else a_c * self.T * self.T
+        if a_c <= 0.0 or norm <= r:
+            return ref
+        self.caught_up += 1
+        shift = e * (1.0 - r / norm)  # the part of the error left out of this period's feedback
+        return replace(ref, p_d=ref.p_d - shift, p_d_next=ref.p_d_next - shift)
 
     def _limit_rate(self, u: np.ndarray, finished: bool) -> np.ndarray:
         """The method's command through the rate limiter; the final zero is a stop (not limited)."""

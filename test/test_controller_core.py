@@ -12,7 +12,8 @@ import pytest
 
 from baxter_ctc.config import experiment_from_dict, load_experiment
 from baxter_ctc.controller import Controller
-from baxter_ctc.experiment import run_experiment, sim_settings
+from baxter_ctc.experiment import plant_settings, run_experiment, sim_settings
+from baxter_ctc.plant import Plant
 from baxter_ctc.sim import BaxterSim
 
 STRETCHED = [0.0, 0.0, 0.0, 0.02, 0.0, 0.02, 0.0]
@@ -59,6 +60,61 @@ def test_limit_binds_on_an_abrupt_start() -> None:
     assert np.all(du <= step + 1e-12)
 
 
+@pytest.mark.parametrize("method", ["kc", "qp", "sqp"])
+def test_the_catch_up_cap_leaves_the_thesis_runs_unchanged(method: str) -> None:
+    """scleronomic at the method's thesis T, 10 s: the same commands, bit for bit, with the cap
+    (catch_up_acceleration: 25-50 mm at T = 0.05 s, 1.4 mm at QP's 0.012 s) and without it."""
+    capped = run_experiment(load_experiment("scleronomic"), method, duration=10.0)
+    free = run_experiment(load_experiment("scleronomic", ["catch_up_acceleration=0"]), method, duration=10.0)
+    assert np.array_equal(capped.series.u, free.series.u)
+
+
+def _stalled_run(method: str, a_c: float) -> tuple[float, int]:
+    """1 kHz, states two periods old (sim.state_delay), 2.5 s; at 1 s the arm is stopped for 57
+    periods without a step (a machine stall: the reference runs on). Returns the largest tip
+    error over the last 0.5 s (m) and the degraded steps."""
+    T = 0.001
+    sets = [f"methods.{method}.T={T}", "sim.state_delay=0.002", f"catch_up_acceleration={a_c}"]
+    cfg = load_experiment("scleronomic", sets)
+    ctrl = Controller(cfg, method)
+    sim = BaxterSim(sim_settings(cfg), cfg.initial_joint_angles)
+    plant = Plant(sim, plant_settings(cfg), sim.model.opt.timestep)
+    steps = int(round(T / sim.model.opt.timestep))
+    ctrl.start(plant.latest().q)
+    worst, degraded = 0.0, 0
+    for k in range(2500):
+        state = plant.latest()
+        if 1000 <= k < 1057:
+            plant.send(np.zeros(7))
+        else:
+            out = ctrl.step(state.q, state.step * plant.dt, now=k * T)
+            degraded += bool(out.info.degraded)
+            plant.send(out.u)
+        plant.advance(steps)
+        if k >= 2000:  # the true tip against the reference at the sim's own time
+            tau = out.t + (k + 1) * T - state.step * plant.dt
+            p_e = ctrl.task.kinematics.end_effector_position(sim.q)
+            worst = max(worst, float(np.linalg.norm(ctrl.trajectory.position(tau) - p_e)))
+    return worst, degraded
+
+
+@pytest.mark.parametrize("method", ["kc", "qp"])
+def test_after_a_stall_the_capped_feedback_settles(method: str) -> None:
+    """The stall of a loaded machine (57 ms, seen once a second in realtime launches), states two
+    periods old. Without the cap the feedback asks for more than the rate limiter gives: KC's loop
+    is left swinging (4.2 mm over the last 0.5 s measured) and QP spends ~1000 steps degraded;
+    with the default cap both are back within 1 um by then without a degraded step (measured:
+    0.19 um, 0 steps)."""
+    capped = _stalled_run(method, 10.0)
+    free = _stalled_run(method, 0.0)
+    print(
+        f"\n{method}: last 0.5 s max error / degraded steps: capped {capped[0] * 1e6:.2f} um / "
+        f"{capped[1]}, uncapped {free[0] * 1e6:.2f} um / {free[1]}"
+    )
+    assert capped[0] < 1e-6 and capped[1] == 0
+    assert free[0] > 1e-3 if method == "kc" else free[1] > 300
+
+
 @pytest.mark.parametrize("arm", ["stopped", "ran_on"])
 def test_resume_re_anchors_the_trajectory_to_the_arm(arm: str) -> None:
     """Stepped for 1 s, then 2 s without steps, then stepped again. If the arm stood still
@@ -92,6 +148,42 @@ def test_resume_re_anchors_the_trajectory_to_the_arm(arm: str) -> None:
         assert out.t > last.t + 0.8 * gap, (out.t, last.t)
         assert np.linalg.norm(out.error) < 0.5 * paused_error, (out.error, paused_error)
     assert np.all(np.abs(out.u) <= np.asarray(cfg.robot.max_acceleration) * T + 1e-12)
+
+
+@pytest.mark.parametrize("compensation", ["off", "auto"])
+def test_the_trajectory_time_at_a_state_stamp_runs_with_the_stamps(compensation: str) -> None:
+    """KC at 1 kHz fed states 0.3-2.9 ms old (as through DDS), held for 30 periods, resumed.
+    With prediction each step plans for now, its state's age past the stamp (``ahead``); the
+    trajectory time at the stamp, t - ahead, is what the node publishes on a resume. After the
+    resume it must advance exactly as the stamps do, or the bag analysis, which maps later stamps
+    from that one, compares the arm with the reference of another time: at this trajectory's
+    speed the node's first version, which published t itself, moved the bag's reference by the
+    resume's age (1.7 ms here), 11-20 um of error in realtime launches where the arm was within
+    0.13 um. Without prediction ahead is 0 and nothing moves."""
+    cfg = load_experiment("scleronomic", [f"delay_compensation={compensation}", "methods.kc.T=0.001"])
+    ctrl = Controller(cfg, "kc")
+    sim = BaxterSim(sim_settings(cfg), cfg.initial_joint_angles)
+    T = ctrl.T
+    steps = int(round(T / sim.model.opt.timestep))
+    ctrl.start(sim.q)
+    ages = 1e-4 * (3 + (np.arange(200) * 7) % 27)  # 0.3 .. 2.9 ms, in no order
+    stamp_taus, k_hold, k_resume = [], 50, 80
+    for k in range(200):
+        if k_hold <= k < k_resume:
+            u = ctrl.hold()
+        else:
+            out = ctrl.step(sim.q, k * T, now=k * T + ages[k])
+            u = out.u
+            if k >= k_resume:
+                stamp_taus.append((k * T, out.t - out.ahead))
+            if compensation == "auto":
+                assert out.ahead == pytest.approx(ages[k], abs=1e-12)
+            else:
+                assert out.ahead == 0.0
+        sim.set_command(u)
+        sim.step(steps)
+    (s_r, tau_r), later = stamp_taus[0], np.array(stamp_taus[1:])
+    assert np.max(np.abs((later[:, 1] - tau_r) - (later[:, 0] - s_r))) < 1e-12
 
 
 def _anchor_error(ctrl: Controller, readings: np.ndarray, q_true: np.ndarray) -> float:

@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from clirun import run_cli
 
@@ -95,7 +96,13 @@ def test_lockstep_run_matches_the_batch(method: str, ros_env: dict[str, str], tm
 
 
 @pytest.mark.timeout(180)
-def test_realtime_kc_at_100_hz(ros_env: dict[str, str], tmp_path: Path) -> None:
+@pytest.mark.parametrize("compensation", ["off", "auto"])
+def test_realtime_kc_at_100_hz(ros_env: dict[str, str], tmp_path: Path, compensation: str) -> None:
+    """Realtime KC at 100 Hz, with and without prediction of the state's age. With it the first
+    step plans for its own time, so the trajectory's t = 0 is then, not at the older state's stamp:
+    the first reference is the arm's own p(0) within 5 um (the trajectory starts at 17 mm/s; from
+    the stamp it was 17-190 um ahead for a state 1-11 ms old, and SQP at 500 Hz spent its first
+    68 steps rate-limited catching up)."""
     bag = tmp_path / "bag"
     res = _launch(
         [
@@ -108,12 +115,18 @@ def test_realtime_kc_at_100_hz(ros_env: dict[str, str], tmp_path: Path) -> None:
             "100",
             "--duration",
             str(DURATION),
+            "--set",
+            f"delay_compensation={compensation}",
             "--bag",
             str(bag),
         ],
         ros_env,
     )
     assert res.returncode == 0, f"{res.stdout}\n{res.stderr}"
+    first = read_bag(bag).messages["/controller/tracking_error"][0][1].vector
+    first_error = float(np.linalg.norm([first.x, first.y, first.z]))
+    print(f"\nfirst step's tracking error {first_error * 1e6:.2f} um")
+    assert first_error < 5e-6
     m = metrics_from_bag(bag)
     b = m["bag"]
     assert b["log_time_clock"] == "system_time" and b["trigger"] == "timer"

@@ -33,7 +33,8 @@ from rosnodes import Probe, stamp_s, start, start_lockstep, stderr_text, stop_al
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from baxter_ctc.launch import metrics_from_bag
+from baxter_ctc.bag import read_bag
+from baxter_ctc.launch import bag_run, metrics_from_bag
 
 
 @pytest.mark.timeout(150)
@@ -133,6 +134,55 @@ def test_hold_in_lockstep_pauses_the_trajectory(ros_env: dict[str, str], tmp_pat
     assert "trajectory finished: 301 steps" in stderr_text(ctrl)  # t = 0, 0.01, ..., 3.0 all stepped
     # (no step check here: at thousands of lockstep commands per second the probe drops some)
     print(f"\nlockstep hold: {len(held)} zero commands in 0.2 s of holding")
+
+
+@pytest.mark.timeout(150)
+def test_a_resume_under_delay_compensation_keeps_the_bag_on_the_controllers_clock(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    """Lockstep, 20 ms of state and of command transport in the sim, the controller predicting
+    them (delay_compensation auto: each step plans 40 ms past its state's stamp), ~/hold for 0.3 s
+    and ~/resume. The resume's ~/trajectory_clock names the trajectory time at the state's stamp,
+    so the bag's reference after it stays the controller's: its tracking error after the resume
+    is that of the run before the hold. Measured: max 0.071 mm before, 0.070 mm after the resume's
+    ramp; when the node published the step's own time (40 ms later), 0.63 mm after."""
+    from baxter_ctc.config import load_experiment
+    from baxter_ctc.launch.plan import plant_parameters
+
+    delays = {"sim.command_delay": 0.02, "sim.state_delay": 0.02}
+    plant = plant_parameters(load_experiment("scleronomic", [f"{k}={v}" for k, v in delays.items()]))
+    bag_dir = tmp_path / "bag"
+    rec = start("recorder", {"bag_dir": str(bag_dir), "topics": ["/joint_states", CMD]}, ros_env, tmp_path)
+    sim = start("sim", {"mode": "lockstep", "control_period": T, **plant}, ros_env, tmp_path)
+    params = {**KC, "duration": 3.0, "auto_start": False, "delay_compensation": "auto", **delays}
+    ctrl = start("controller", {"trigger": "joint_state", "use_sim_time": True, **params}, ros_env, tmp_path)
+    probe = Probe(ros_env)
+    try:
+        solves = probe.subscribe(Vector3Stamped, "/controller/solve")
+        go, hold, resume = (trigger_client(probe, name) for name in ("start", "hold", "resume"))
+        await_command_readers(probe, [sim, ctrl])  # the sim's and the recorder's
+        assert call_trigger(probe, go).success
+        assert probe.spin_until(lambda: len(solves) > 150, 30, alive=[sim, ctrl])
+        assert call_trigger(probe, hold).success
+        probe.spin(0.3)
+        assert call_trigger(probe, resume).success
+        assert ctrl.popen.wait(90) == 0, stderr_text(ctrl)[-2000:]
+        probe.spin(0.5)
+    finally:
+        probe.close()
+        stop_all(ctrl, sim, rec)
+    run = bag_run(bag_dir)
+    t, e = run.series.t, np.linalg.norm(run.derived["e"], axis=1)
+    resumes = [m for _, m in read_bag(bag_dir).messages["/controller/trajectory_clock"]]
+    assert len(resumes) >= 2, "the lead-in's t = 0 and the resume"
+    tau_r = resumes[-1].time_ref.sec + resumes[-1].time_ref.nanosec * 1e-9
+    before, after = e[(t > 0.3) & (t < tau_r - 0.05)], e[t > tau_r + 0.3]
+    print(
+        f"\nresume at tau {tau_r:.3f} s: max error {before.max() * 1e3:.3f} mm before the hold, "
+        f"{after.max() * 1e3:.3f} mm after the ramp"
+    )
+    assert before.size > 50 and after.size > 50
+    assert after.max() < 1.5 * before.max() + 1e-5
 
 
 @pytest.mark.timeout(150)

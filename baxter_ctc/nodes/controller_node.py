@@ -88,6 +88,7 @@ import time
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -280,20 +281,26 @@ class ControllerNode(ExperimentParamsMixin, OutputsMixin, HoldsMixin, Node):
         self._publish_command(np.zeros(7), self.get_clock().now().nanoseconds)
 
     # == stepping ================================================================================
-    def _begin(self, stamp: int, q: np.ndarray) -> None:
+    def _begin(self, stamp: int, q: np.ndarray, now_ns: int | None = None) -> None:
+        """Start the run on the state (stamp, q); ``now_ns``: the timer tick's clock, which the
+        first step plans for."""
         self.ctrl.start(q)
         # with a known command delay the first commands go out before t = 0 (Controller.lead_time),
-        # counted from now: the clock on the timer, the state's time plus its declared age in lockstep
+        # counted from now: the clock on the timer, the state's time plus its declared age in lockstep.
+        # On the timer a predicting controller plans for now, not for the state's stamp: t = 0 is
+        # now (plus the lead), or the first reference would be the state's age ahead of the arm
+        # at rest (measured: 11 ms at a realtime start, 0.17 mm, 68 rate-limited SQP steps).
         lead = self.ctrl.lead_time()
         age = 0.0 if self.trigger == "timer" else self.ctrl.declared_state_age()
-        if not lead:
+        if self.trigger == "timer" and self.ctrl.command_delay() is not None:
+            now_ns = self.get_clock().now().nanoseconds if now_ns is None else now_ns
+            self._t0_ns = now_ns + int(round(lead * 1e9))
+        elif not lead:
             self._t0_ns = stamp
-        elif self.trigger == "timer":
-            self._t0_ns = self.get_clock().now().nanoseconds + int(round(lead * 1e9))
         else:
             self._t0_ns = stamp + int(round((age + lead) * 1e9))
         self._k_next = -int(round((lead + age) / self.T)) if lead else 0  # in state time (lockstep)
-        if lead:  # where the trajectory's t = 0 falls, for the bag's time axis
+        if self._t0_ns != stamp:  # where the trajectory's t = 0 falls, for the bag's time axis
             self._clock_pub.publish(
                 TimeReference(
                     header=self._echo_header(self._t0_ns), source="trajectory", time_ref=Time().to_msg()
@@ -346,17 +353,17 @@ class ControllerNode(ExperimentParamsMixin, OutputsMixin, HoldsMixin, Node):
             self._publish_command(self._u, stamp)  # between control instants: hold u
 
     def _on_timer(self) -> None:
+        now = self.get_clock().now().nanoseconds  # the tick's time, which the step plans for
         if self.phase == "waiting":
             if not (self._start_requested and self._latest is not None):
                 return
-            self._begin(*self._latest)
+            self._begin(*self._latest, now)
         if self.phase == "holding":
-            self._hold_step(self.get_clock().now().nanoseconds)
+            self._hold_step(now)
             return
         if self.phase != "running" or self._latest is None:
             return
         stamp, q = self._latest
-        now = self.get_clock().now().nanoseconds
         if self._holds:
             self._hold_output(now)
             return
@@ -369,21 +376,20 @@ class ControllerNode(ExperimentParamsMixin, OutputsMixin, HoldsMixin, Node):
             self.stale += 1
             self._hold_output(now)
             return
-        self._step(stamp, q, (stamp - self._t0_ns) * 1e-9)
+        self._step(stamp, q, (stamp - self._t0_ns) * 1e-9, now)
 
-    def _step(self, stamp: int, q: np.ndarray, t: float) -> None:
-        # the state's age for delay compensation: measured on the timer; in lockstep it is what
-        # the experiment's plant declares (the controller's clock may lag the sim's /clock there)
-        now = (self.get_clock().now().nanoseconds - self._t0_ns) * 1e-9 if self.trigger == "timer" else None
+    def _step(self, stamp: int, q: np.ndarray, t: float, now_ns: int | None = None) -> None:
+        # the state's age for delay compensation: measured on the timer (now_ns, the tick's clock);
+        # in lockstep it is what the experiment's plant declares (the controller's clock may lag
+        # the sim's /clock there)
+        now = (now_ns - self._t0_ns) * 1e-9 if now_ns is not None else None
         offset = self.ctrl.clock.offset
         out = self.ctrl.step(q, t, now=now)
         self._t_last = out.t  # trajectory time: t less the time held
-        if self.ctrl.clock.offset != offset:
+        if self.ctrl.clock.offset != offset:  # a resume: the trajectory time at this state's stamp
             self._clock_pub.publish(
                 TimeReference(
-                    header=self._echo_header(stamp),
-                    source="trajectory",
-                    time_ref=Time(nanoseconds=int(round(out.t * 1e9))).to_msg(),
+                    header=self._echo_header(stamp), source="trajectory", time_ref=trajectory_time_msg(out)
                 )
             )
         u = np.asarray(out.u, dtype=float)
@@ -444,6 +450,18 @@ class ControllerNode(ExperimentParamsMixin, OutputsMixin, HoldsMixin, Node):
             self._send_zero()
             self.get_logger().info(f"{reason}: sent zero velocity, exiting")
         time.sleep(EXIT_LINGER_S)
+
+
+def trajectory_time_msg(out: Any) -> TimeMsg:
+    """The trajectory time at the stamp of the state a step used: tau - ahead.
+
+    Why: the step's own tau is where it planned for, the state's age (plus d_c) past the stamp
+    under delay compensation; the bag analysis maps stamps to tau by this message, so the stamp's
+    own tau keeps its reference in step with the controller's. It can fall before 0 (a first step
+    after a hold at the start), which rclpy's Time refuses, hence the message built from its parts.
+    """
+    sec, nanosec = divmod(int(round((out.t - out.ahead) * 1e9)), 1_000_000_000)
+    return TimeMsg(sec=sec, nanosec=nanosec)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -189,6 +189,7 @@ class OutputsMixin:
             "start_stamp_ns": str(self._t0_ns),
             "holds": ",".join(self._holds),
             "rate_limited": str(self.ctrl.limiter.limited),
+            "catch_up_capped": str(self.ctrl.caught_up),
         }
         # the same status on ~/status (bags, launch) and on /diagnostics (rqt, the aggregator)
         arr = self._diagnostics.publish(make_status(self._diagnostics.name, level, message, values))
