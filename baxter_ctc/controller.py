@@ -464,10 +464,12 @@ class Controller:
         p_d and p_d(t + T) move together, so the SQP's target keeps its feed-forward.
         """
         a_c = self.cfg.catch_up_acceleration
+        if a_c <= 0.0:
+            return ref
         e = ref.p_d - p_e
         norm = math.sqrt(float(e @ e))
         r = self.T * math.sqrt(2.0 * a_c * norm) if self.method.closed_form else a_c * self.T * self.T
-        if a_c <= 0.0 or norm <= r:
+        if norm <= r:
             return ref
         self.caught_up += 1
         shift = e * (1.0 - r / norm)  # the part of the error left out of this period's feedback

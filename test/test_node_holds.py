@@ -144,8 +144,8 @@ def test_a_resume_under_delay_compensation_keeps_the_bag_on_the_controllers_cloc
     them (delay_compensation auto: each step plans 40 ms past its state's stamp), ~/hold for 0.3 s
     and ~/resume. The resume's ~/trajectory_clock names the trajectory time at the state's stamp,
     so the bag's reference after it stays the controller's: its tracking error after the resume
-    is that of the run before the hold. Measured: max 0.071 mm before, 0.070 mm after the resume's
-    ramp; when the node published the step's own time (40 ms later), 0.63 mm after."""
+    is that of the run before the hold. Measured: max 0.020 mm before, 0.015 mm after the resume's
+    ramp; when the node published the step's own time (40 ms later), 3.41 mm after."""
     from baxter_ctc.config import load_experiment
     from baxter_ctc.launch.plan import plant_parameters
 

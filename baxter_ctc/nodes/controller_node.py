@@ -96,7 +96,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState, TimeReference
 from std_srvs.srv import Trigger
 
-from ..controller import Controller
+from ..controller import Controller, ControlOutput
 from ..schema import ConfigError, FieldInfo
 from .common import RELIABLE_QOS, CommandCodec, ParameterError, Throttle, guarded, one_line, run_node
 from .controller_outputs import OutputsMixin
@@ -281,9 +281,9 @@ class ControllerNode(ExperimentParamsMixin, OutputsMixin, HoldsMixin, Node):
         self._publish_command(np.zeros(7), self.get_clock().now().nanoseconds)
 
     # == stepping ================================================================================
-    def _begin(self, stamp: int, q: np.ndarray, now_ns: int | None = None) -> None:
+    def _begin(self, stamp: int, q: np.ndarray, now_ns: int) -> None:
         """Start the run on the state (stamp, q); ``now_ns``: the timer tick's clock, which the
-        first step plans for."""
+        first step plans for (lockstep: the stamp, unused)."""
         self.ctrl.start(q)
         # with a known command delay the first commands go out before t = 0 (Controller.lead_time),
         # counted from now: the clock on the timer, the state's time plus its declared age in lockstep.
@@ -293,7 +293,6 @@ class ControllerNode(ExperimentParamsMixin, OutputsMixin, HoldsMixin, Node):
         lead = self.ctrl.lead_time()
         age = 0.0 if self.trigger == "timer" else self.ctrl.declared_state_age()
         if self.trigger == "timer" and self.ctrl.command_delay() is not None:
-            now_ns = self.get_clock().now().nanoseconds if now_ns is None else now_ns
             self._t0_ns = now_ns + int(round(lead * 1e9))
         elif not lead:
             self._t0_ns = stamp
@@ -325,7 +324,7 @@ class ControllerNode(ExperimentParamsMixin, OutputsMixin, HoldsMixin, Node):
         if self.phase == "waiting":
             if not self._start_requested:
                 return
-            self._begin(stamp, q)
+            self._begin(stamp, q, stamp)
         elif self.phase == "finished":
             return
         if self._last_stamp is not None and stamp <= self._last_stamp:
@@ -452,7 +451,7 @@ class ControllerNode(ExperimentParamsMixin, OutputsMixin, HoldsMixin, Node):
         time.sleep(EXIT_LINGER_S)
 
 
-def trajectory_time_msg(out: Any) -> TimeMsg:
+def trajectory_time_msg(out: ControlOutput) -> TimeMsg:
     """The trajectory time at the stamp of the state a step used: tau - ahead.
 
     Why: the step's own tau is where it planned for, the state's age (plus d_c) past the stamp
