@@ -164,6 +164,13 @@ def build_mujoco_spec(
     for body in spec.bodies:
         if body.name != "world":
             body.gravcomp = 1.0 if gravity_compensation else 0.0
+    if gravity_compensation:
+        # Every body fully compensated on a fixed base: gravity's joint torques and the
+        # compensating ones cancel, so with gravity off the arm moves the same (measured: the
+        # same angles and servo torques over 4000 steps, velocities within 3e-18 rad/s), and
+        # MuJoCo skips both the bias term's gravity and the per-body compensation: the step
+        # takes 4.1 us instead of 5.1 (interleaved minima of 30 runs of 4000 steps).
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
     for i, name in enumerate(limits.names):
         spec.joint(name).armature = float(arm[i])
         act = spec.add_actuator(name=f"{name}_velocity", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)

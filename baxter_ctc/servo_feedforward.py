@@ -27,9 +27,46 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 
-__all__ = ["ServoFeedforward"]
+from .methods._linalg import IN1, IN2, OUT1
+
+__all__ = ["ServoFeedforward", "feedforward_into"]
+
+
+#: one signature of any-layout arrays, compiled (or loaded from the cache) at import: an input of
+#: another layout or a read-only one must never compile a new version in a control period
+@numba.njit(numba.types.boolean(IN2, IN1, IN1, IN1, IN1, IN1, IN1, OUT1), cache=True, nogil=True)
+def feedforward_into(
+    M_upper: np.ndarray,
+    armature: np.ndarray,
+    row_gain: np.ndarray,
+    v: np.ndarray,
+    v_prev: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    u: np.ndarray,
+) -> bool:
+    """u = clip(v + row_gain (M + diag(armature)) (v - v_prev), lo, hi), M from CRBA's upper
+    triangle; False (u unusable) when a value is not finite.
+
+    Why compiled: from numpy the mirror, the product and the clip were a dozen calls, 10 us of a
+    1 kHz period; this is one (test_servo_feedforward checks it against the numpy formula).
+    """
+    n = v.shape[0]
+    finite = True
+    for i in range(n):
+        s = armature[i] * (v[i] - v_prev[i])
+        for j in range(n):
+            m = M_upper[i, j] if i <= j else M_upper[j, i]
+            s += m * (v[j] - v_prev[j])
+        x = v[i] + row_gain[i] * s
+        x = hi[i] if x > hi[i] else x
+        x = lo[i] if x < lo[i] else x
+        finite = finite and np.isfinite(x)
+        u[i] = x
+    return finite
 
 
 class ServoFeedforward:
@@ -71,9 +108,9 @@ class ServoFeedforward:
         """The command for the planned velocity v, v_prev the plan in force (zero after a hold)."""
         if self.gain == 0.0:
             return v
-        u = v + self._row_gain * (self.inertia(q) @ (v - v_prev))
-        lo, hi = bounds
-        u = np.minimum(np.maximum(u, lo), hi)
-        if not np.all(np.isfinite(u)):  # a NaN angle: nothing better to send than the plan
-            return v
+        q = np.asarray(q, dtype=float)
+        M_upper = self._crba(self.model, self.data, q)  # Pinocchio's data: read before the next call
+        u = np.empty(v.shape[0])
+        if not feedforward_into(M_upper, self.armature, self._row_gain, v, v_prev, bounds[0], bounds[1], u):
+            return v  # a NaN angle: nothing better to send than the plan
         return u

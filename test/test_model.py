@@ -55,13 +55,42 @@ def test_mujoco_model_has_velocity_servos_and_gravity_compensation():
         assert m.actuator_forcerange[a.id].tolist() == pytest.approx([-lim.effort[i], lim.effort[i]])
         assert m.jnt_range[m.joint(name).id].tolist() == pytest.approx([lim.lower[i], lim.upper[i]])
     assert m.body_gravcomp[m.body("right_upper_shoulder").id] == 1.0
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_GRAVITY  # see the next test
     off = build_mujoco_model(gravity_compensation=False)
     assert off.body_gravcomp.max() == 0.0
+    assert not off.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_GRAVITY
     for site in ("right_gripper", "right_hand"):
         assert m.site(site).id >= 0
     # constrained points are marked from the experiment's constraints, not hard-coded
     assert "constraint_elbow_point" not in [m.site(i).name for i in range(m.nsite)]
     assert _thesis_constraint_sites() == {"constraint_elbow_point": ("right_lower_elbow", (0.05, 0.0, 0.0))}
+
+
+def test_full_compensation_moves_the_arm_as_gravity_with_its_compensation_does():
+    """The compensated model turns gravity off: the arm must move as under gravity with MuJoCo
+    cancelling it body by body, the same angles, speeds and servo torques."""
+    fast = build_mujoco_model()
+    slow = build_mujoco_model()
+    slow.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
+    runs = []
+    for model in (fast, slow):
+        d = mujoco.MjData(model)
+        d.qpos[:] = [0.3, -0.5, 0.2, 1.0, -0.4, 0.5, 0.1]
+        for k in range(40):  # a new command every 50 steps, some of them saturating the servos
+            d.ctrl[:] = 1.5 * np.sin(0.7 * k + np.arange(7))
+            mujoco.mj_step(model, d, 50)
+        runs.append((d.qpos.copy(), d.qvel.copy(), d.actuator_force.copy()))
+    for a, b in zip(*runs):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    sagging = build_mujoco_model()
+    sagging.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
+    sagging.body_gravcomp[:] = 0.0  # the comparison can fail: uncompensated, the arm sags
+    d = mujoco.MjData(sagging)
+    d.qpos[:] = [0.3, -0.5, 0.2, 1.0, -0.4, 0.5, 0.1]
+    for k in range(40):
+        d.ctrl[:] = 1.5 * np.sin(0.7 * k + np.arange(7))
+        mujoco.mj_step(sagging, d, 50)
+    assert np.abs(d.qpos - runs[0][0]).max() > 1e-3
 
 
 def _thesis_constraint_sites():

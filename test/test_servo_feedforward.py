@@ -10,6 +10,7 @@ from baxter_ctc.bench.settings import _cfg
 from baxter_ctc.bench.side_by_side import LockstepRun, OursStepper, run_interleaved, tuned_overrides
 from baxter_ctc.controller import Controller
 from baxter_ctc.experiment import sim_settings
+from baxter_ctc.servo_feedforward import feedforward_into
 from baxter_ctc.sim import BaxterSim
 
 T = 0.002
@@ -46,6 +47,25 @@ def test_gain_zero_sends_the_plan_and_gain_one_the_model_torque() -> None:
     np.testing.assert_allclose(kv * (u - v) * T, ff.inertia(q) @ (v - v_prev), rtol=1e-12)
     off = Controller(_cfg("kc", T, [THESIS]), "kc").feedforward
     assert off.command(q, v, v_prev, wide) is v
+
+
+def test_the_compiled_command_is_the_numpy_formula() -> None:
+    """feedforward_into against clip(v + g (M + diag(armature)) (v - v_prev)) from numpy, with CRBA's
+    upper triangle only (its lower one is garbage here), clipping on both sides and a NaN."""
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        B = rng.normal(size=(7, 7))
+        M = B @ B.T
+        upper = np.triu(M) + np.tril(rng.normal(size=(7, 7)), -1)
+        arm, gain = rng.uniform(0, 1, 7), rng.uniform(0, 100, 7)
+        v, v_prev = rng.normal(size=7), rng.normal(size=7)
+        lo, hi = -rng.uniform(0.1, 3, 7), rng.uniform(0.1, 3, 7)
+        want = np.clip(v + gain * ((M + np.diag(arm)) @ (v - v_prev)), lo, hi)
+        got = np.empty(7)
+        assert feedforward_into(upper, arm, gain, v, v_prev, lo, hi, got)
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)
+    v[3] = np.nan
+    assert not feedforward_into(upper, arm, gain, v, v_prev, lo, hi, got)
 
 
 def test_the_command_stays_within_the_planned_bounds() -> None:

@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 import osqp
 import scipy.sparse as sp
-from scipy.linalg.lapack import dposv as _dposv
+
+from ._linalg import equality_qp_into
 
 _OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
@@ -27,20 +28,10 @@ def equality_qp(
     P: np.ndarray, c: np.ndarray, M: np.ndarray, b: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """argmin 1/2 x^T P x + c^T x s.t. M x = b, for P positive definite and M of full, well
-    conditioned row rank (None otherwise): x = P^-1 (M^T y - c) with (M P^-1 M^T) y = b + M P^-1 c, two Cholesky
-    solves through LAPACK directly. Returns (x, y), y the multipliers (P x + c = M^T y)."""
-    _, Z, info = _dposv(P, np.concatenate((c[:, None], M.T), axis=1))  # [P^-1 c, P^-1 M^T]
-    if info != 0:
-        return None
-    Pc, PMt = Z[:, 0], Z[:, 1:]
-    if M.shape[0] == 0:
-        return -Pc, np.zeros(0)
-    L, y, info = _dposv(M @ PMt, b + M @ Pc)
-    d = L.diagonal()
-    if info != 0 or d.min() ** 2 < 1e-12 * d.max() ** 2:  # M (nearly) loses row rank
-        return None
-    x = PMt @ y - Pc
-    return (x, y) if np.isfinite(x).all() else None
+    conditioned row rank (None otherwise): x = P^-1 (M^T y - c) with (M P^-1 M^T) y = b + M P^-1 c.
+    Returns (x, y), y the multipliers (P x + c = M^T y). One compiled call (:func:`._linalg.equality_qp_into`)."""
+    x, y = np.empty(c.shape[0]), np.empty(M.shape[0])
+    return (x, y) if equality_qp_into(P, c, M, b, x, y) else None
 
 
 class DenseQP:

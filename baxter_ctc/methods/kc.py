@@ -35,13 +35,15 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
 from ..constraints import null_space_basis
 from ..manipulability import NORMALISATIONS, check_loop_gain, gain_at, normalised, peaks_for
 from ..schema import setting
 from ..task import TaskState
+from ._linalg import stacked_solution_into
 from .base import MethodParams, Reference, StepInfo, TrackingMethod, register
+
+_NO_MU = np.zeros(0)  # mu of no secondary objective: the kernel then leaves u_null at 0
 
 
 @dataclass
@@ -165,28 +167,20 @@ class KinematicControl(TrackingMethod):
     def stacked_solution(
         self, Je: np.ndarray, A: np.ndarray, u_p: np.ndarray, v_d: np.ndarray, mu: np.ndarray | None
     ) -> tuple[np.ndarray | None, np.ndarray]:
-        """(u_task, u_null) of (3.12)-(3.14) from one 4 x 4 solve, or (None, _) near a singularity.
+        """(u_task, u_null) of (3.12)-(3.14) from one (m + 3)-square solve, or (None, _) near a
+        singularity.
 
         With K = [A; J_e] of full row rank, A^+ v_d + N_A J_r^+ (u_p - J_e A^+ v_d) is the
         minimum-norm solution of K u = [v_d; u_p], K^T (K K^T)^-1 [v_d; u_p], and N_A (I - J_r^+ J_r)
         N_A^T mu = (I - K^+ K) mu: the nested pseudo-inverses and the SVD of A collapse to a single
-        small solve; the Cholesky factor's diagonal tells whether K is well conditioned.
+        small solve; the Cholesky factor's diagonal tells whether K is well conditioned. One
+        compiled call (:func:`._linalg.stacked_solution_into`).
         """
-        K = np.concatenate((A, Je)) if A.shape[0] else Je
-        rhs = np.concatenate((v_d, u_p)) if A.shape[0] else u_p
-        B = rhs[:, None] if mu is None else np.column_stack((rhs, K @ mu))
-        # LAPACK's dposv: Cholesky factor and solve in one call (numpy's linalg wrappers cost
-        # several times the arithmetic on a 4 x 4); info > 0 means K K^T is not positive definite.
-        L, Y, info = _dposv(K @ K.T, B)
-        if info != 0:
-            return None, np.zeros(self.n)
-        d = L.diagonal()
-        if d.min() ** 2 < self.STACKED_RCOND * d.max() ** 2:
-            return None, np.zeros(self.n)
-        KtY = K.T @ Y
-        if mu is None:
-            return KtY[:, 0], np.zeros(self.n)
-        return KtY[:, 0], mu - KtY[:, 1]
+        u_task, u_null = np.empty(self.n), np.empty(self.n)
+        ok = stacked_solution_into(
+            A, Je, v_d, u_p, _NO_MU if mu is None else mu, self.STACKED_RCOND, u_task, u_null
+        )
+        return (u_task, u_null) if ok else (None, np.zeros(self.n))
 
     def nested_solution(
         self, Je: np.ndarray, A: np.ndarray, u_p: np.ndarray, v_d: np.ndarray, mu: np.ndarray | None
