@@ -21,6 +21,14 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+#: Argument types of the kernels compiled at import with one explicit signature (the methods'
+#: solves, the feed-forward, the sim's guard): arrays of any layout, inputs read-only-capable (a
+#: writable array converts), so that no caller's array can start a compile in a control period.
+IN1 = numba.types.Array(numba.types.float64, 1, "A", readonly=True)
+IN2 = numba.types.Array(numba.types.float64, 2, "A", readonly=True)
+OUT1 = numba.types.Array(numba.types.float64, 1, "A")
+OUT2 = numba.types.Array(numba.types.float64, 2, "A")
+
 __all__ = [
     "constrained_manipulability_gradient_3",
     "forward_kinematics_into",

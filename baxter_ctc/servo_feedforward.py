@@ -30,7 +30,7 @@ from collections.abc import Sequence
 import numba
 import numpy as np
 
-from .methods._linalg import IN1, IN2, OUT1
+from .kernels import IN1, IN2, OUT1
 
 __all__ = ["ServoFeedforward", "feedforward_into"]
 

@@ -14,8 +14,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
+import numba
 import numpy as np
 
+from .kernels import IN1, IN2, OUT1
 from .model import DEFAULT_ARMATURE, DEFAULT_KV, RIGHT_ARM_JOINTS, build_mujoco_model, read_limits
 from .schema import setting
 
@@ -36,6 +38,62 @@ RAMP_TORQUE = 0.9
 #: Stopping all joints at once from full speed pushed the shoulder 0.35-0.45 of its limit past its
 #: speed; from a quarter of full speed (a quarter of the momentum) that is ~0.1, far inside it.
 RAMP_SPEED = 0.25
+
+
+@numba.njit(cache=True, nogil=True)
+def _overshoot_bound(u_j: float, qd_j: float, overshoot: np.ndarray, j: int, step: float) -> bool:
+    """Joint j's term of :meth:`BaxterSim._eased`'s cheap bound, its operations in their order."""
+    kv, effort, inv_armature, vmax = overshoot[0, j], overshoot[1, j], overshoot[2, j], overshoot[3, j]
+    gain = step * effort * inv_armature
+    return abs(kv * (u_j - qd_j)) > effort and (
+        abs(qd_j) + gain > vmax or gain > abs(u_j - qd_j) + effort / kv
+    )
+
+
+@numba.njit(
+    numba.types.boolean(IN1, IN1, IN1, IN1, IN2, IN2, numba.types.float64, numba.types.float64, OUT1),
+    cache=True,
+    nogil=True,
+)
+def _guard_into(u, q, qd, m_diag, guard, overshoot, tau, step, out) -> bool:
+    """:meth:`BaxterSim.guarded` before easing, compiled (one signature, loaded at import): the
+    plain-float operations of the array form in its order, so the same bits. True when some
+    servo at peak torque might pass its speed limit or its reference within ``step`` s, the
+    cheap bound of :meth:`BaxterSim._eased` (M >= diag(armature), so (M^-1)_jj <= 1 / armature_j).
+    ``guard``: rows half effort, upper and lower bound, speed limit; ``overshoot``: rows kv,
+    effort, 1 / armature, speed limit. Why: it runs every physics step, and in Python floats
+    it took more than half of a step's 13 us."""
+    may_overshoot = False
+    for j in range(u.shape[0]):
+        m = m_diag[j]
+        a = guard[0, j] / (m if m > 1e-9 else 1e-9)  # a quarter of 2 a_max d
+        # past a limit (d < 0) the first term wins: back in at |d| / tau
+        d_hi, d_lo = guard[1, j] - q[j], q[j] - guard[2, j]
+        lo_a, lo_b = d_lo / tau, math.sqrt(a * abs(d_lo))
+        hi_a, hi_b = d_hi / tau, math.sqrt(a * abs(d_hi))
+        low = -(lo_a if lo_a < lo_b else lo_b)
+        high = hi_a if hi_a < hi_b else hi_b
+        v = u[j] if u[j] > low else low
+        v = v if v < high else high
+        s = qd[j]
+        if abs(s) > guard[3, j]:  # mirror the reference about the speed limit: the servo brakes
+            mirrored = 2.0 * (1.0 if s > 0 else -1.0) * guard[3, j] - s
+            if s > 0:
+                v = v if v < mirrored else mirrored
+            else:
+                v = v if v > mirrored else mirrored
+        out[j] = v
+        may_overshoot = may_overshoot or _overshoot_bound(v, s, overshoot, j, step)
+    return may_overshoot
+
+
+@numba.njit(numba.types.boolean(IN1, IN1, IN2, numba.types.float64), cache=True, nogil=True)
+def _may_overshoot(u, qd, overshoot, step) -> bool:
+    """:func:`_guard_into`'s bound for a reference of its own."""
+    for j in range(u.shape[0]):
+        if _overshoot_bound(u[j], qd[j], overshoot, j, step):
+            return True
+    return False
 
 
 class CommandError(ValueError):
@@ -110,7 +168,8 @@ def _index(adr: np.ndarray) -> slice | np.ndarray:
 
 
 class _GuardFloats:
-    """The guard's per-joint constants as plain floats, fixed at construction.
+    """The guard's per-joint constants, fixed at construction: arrays for its compiled parts
+    (:func:`_guard_into`, :func:`_may_overshoot`), plain floats for the parts in Python.
 
     Why: the guard runs every physics step; on 7 joints plain-float math is several times
     cheaper than a dozen small numpy calls, and it computes the same IEEE operations.
@@ -120,8 +179,11 @@ class _GuardFloats:
         self.qadr = _index(sim._qadr)
         self.dadr = _index(sim._dadr)
         lim, vmax = sim.limits, sim.velocity_limits.tolist()
-        self.guard = (sim._half_effort.tolist(), sim._upper_in.tolist(), sim._lower_in.tolist(), vmax)
-        self.overshoot = (sim._kv.tolist(), lim.effort.tolist(), sim._inv_armature.tolist(), vmax)
+        rows = np.array([sim._half_effort, sim._upper_in, sim._lower_in, sim.velocity_limits], dtype=float)
+        over = np.array([sim._kv, lim.effort, sim._inv_armature, sim.velocity_limits], dtype=float)
+        self.guard = (rows, over)  # _guard_into's
+        self.overshoot = over  # _may_overshoot's
+        self.overshoot_floats = tuple(over.tolist())
         self.idle = (lim.upper.tolist(), lim.lower.tolist(), vmax, lim.effort.tolist())
         self.diag = np.arange(sim.n) * sim.model.nv + sim._dadr  # (M^-1)_jj in the raveled (n, nv)
 
@@ -174,6 +236,7 @@ class BaxterSim:
         self._reference = np.zeros(self.n)  # the lagged speed reference (servo_lag > 0)
         self._lag = 1.0 - np.exp(-s.timestep / s.servo_lag) if s.servo_lag > 0 else 1.0
         self._floats = _GuardFloats(self)
+        self._guard_time = float(s.limit_guard_time)
         self._refuse_above = self.velocity_limits * (1.0 + s.velocity_tolerance)
         self._clamp = (-self.velocity_limits, self.velocity_limits)
         self.reset(q0 if q0 is not None else np.zeros(self.n))
@@ -309,33 +372,16 @@ class BaxterSim:
         """
         f = self._floats
         d = self.data
-        tau = self.settings.limit_guard_time
-        out = []
-        # plain floats for the 7 joints (numpy's per-call cost is most of a physics step); each
-        # expression is the array form's, operation for operation, with numpy's rule on ties
-        # (+0 vs -0): minimum and maximum, and the clip as maximum then minimum, keep the second
-        qd_all = d.qvel[f.dadr].tolist()
-        for u_j, q, m, qd, half, up, lo, vmax in zip(
-            u.tolist(), d.qpos[f.qadr].tolist(), d.M[self._madr].tolist(), qd_all, *f.guard
-        ):
-            a = half / (m if m > 1e-9 else 1e-9)  # a quarter of 2 a_max d
-            # past a limit (d < 0) the first term wins: back in at |d| / tau
-            d_hi, d_lo = up - q, q - lo
-            lo_a, lo_b = d_lo / tau, math.sqrt(a * abs(d_lo))
-            hi_a, hi_b = d_hi / tau, math.sqrt(a * abs(d_hi))
-            lower = -(lo_a if lo_a < lo_b else lo_b)
-            upper = hi_a if hi_a < hi_b else hi_b
-            v = u_j if u_j > lower else lower
-            v = v if v < upper else upper
-            if abs(qd) > vmax:  # mirror the reference about the speed limit: the servo brakes
-                mirrored = 2.0 * (1.0 if qd > 0 else -1.0) * vmax - qd
-                if qd > 0:
-                    v = v if v < mirrored else mirrored
-                else:
-                    v = v if v > mirrored else mirrored
-            out.append(v)
-        eased = self._eased(out, qd_all, 1)
-        return np.array(out if eased is None else eased)
+        qd = d.qvel[f.dadr]
+        out = np.empty(self.n)
+        # in plain floats (_guard_into), each expression the array form's, operation for operation,
+        # with numpy's rule on ties (+0 vs -0): minimum and maximum, and the clip as maximum then
+        # minimum, keep the second
+        dt = self.model.opt.timestep
+        if not _guard_into(u, d.qpos[f.qadr], qd, d.M[self._madr], *f.guard, self._guard_time, dt, out):
+            return out
+        eased = self._eased(out, qd, 1)
+        return out if eased is None else np.array(eased)
 
     def _no_speed_overshoot(self, u: np.ndarray, qd: np.ndarray, n_steps: int) -> np.ndarray:
         """The reference, eased where the servo at peak torque would pass its speed limit or the
@@ -350,21 +396,16 @@ class BaxterSim:
         the implicit damping makes the servo approach its reference without overshoot; the
         reference is set just below it.
         """
-        eased = self._eased(u.tolist(), qd.tolist(), n_steps)
+        eased = self._eased(u, qd, n_steps)
         return u if eased is None else np.array(eased)
 
-    def _eased(self, u: list[float], qd: list[float], n_steps: int) -> list[float] | None:
+    def _eased(self, u: np.ndarray, qd: np.ndarray, n_steps: int) -> list[float] | None:
         """:meth:`_no_speed_overshoot` in plain floats, the array form's operations in its order
         (see :meth:`guarded`); None when no joint needs easing."""
         step = n_steps * self.model.opt.timestep
-        joints = list(zip(u, qd, *self._floats.overshoot))
-        # M >= diag(armature), so (M^-1)_jj <= 1 / armature_j: a cheap bound first
-        if not any(
-            abs(kv * (u_j - qd_j)) > eff
-            and (abs(qd_j) + step * eff * inv_arm > vmax or step * eff * inv_arm > abs(u_j - qd_j) + eff / kv)
-            for u_j, qd_j, kv, eff, inv_arm, vmax in joints
-        ):
+        if not _may_overshoot(u, qd, self._floats.overshoot, step):  # a cheap bound first
             return None
+        joints = list(zip(u.tolist(), qd.tolist(), *self._floats.overshoot_floats))
         # the joint's acceleration per unit torque, the others' torques held: diagonal of M^-1
         m_inv = np.empty_like(self._unit)
         self._mj.mj_solveM(self.model, self.data, m_inv, self._unit)
@@ -404,7 +445,7 @@ class BaxterSim:
             lo_a, lo_b = d_lo / tau, math.sqrt(a * d_lo)
             if not (u <= (hi_a if hi_a < hi_b else hi_b) and -u <= (lo_a if lo_a < lo_b else lo_b)):
                 return False
-        eased = self._eased(u_all, qd_all, n_steps)
+        eased = self._eased(self._command, d.qvel[f.dadr], n_steps)
         return eased is None or eased == u_all
 
     def step(self, n_steps: int = 1) -> None:

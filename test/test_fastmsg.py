@@ -8,16 +8,19 @@ from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from baxter_ctc.model import RIGHT_ARM_JOINTS
 from baxter_ctc.nodes.common import CommandCodec
 from baxter_ctc.nodes.fastmsg import (
     JointStatePositions,
+    float64_multi_array_data,
     header_stamp_ns,
     joint_state_template,
     message_template,
     split_stamp,
 )
+from baxter_ctc.sim import CommandError
 
 
 def _joint_state(d: list[float], u: list[int]) -> JointState:
@@ -109,6 +112,35 @@ def test_command_codec_bytes_decode_to_the_command(fmt: str) -> None:
         if fmt == "joint_state":
             assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (17, 99)
             assert list(msg.name) == list(RIGHT_ARM_JOINTS)
+
+
+@pytest.mark.parametrize("fmt", ["float64_multi_array", "joint_state"])
+def test_command_bytes_decode_as_the_message_does(fmt: str) -> None:
+    """The sim takes the command as bytes: a dimensionless Float64MultiArray is read in place,
+    anything else through rclpy, with the same values and the same refusals."""
+    codec = CommandCodec(fmt, RIGHT_ARM_JOINTS)
+    u = np.random.default_rng(6).uniform(-1.0, 1.0, 7)
+    np.testing.assert_array_equal(codec.decode_bytes(codec.encode(u, 5)), u)
+    if fmt == "joint_state":
+        return
+    plain = serialize_message(Float64MultiArray(data=list(u)))  # rclpy's own bytes
+    np.testing.assert_array_equal(float64_multi_array_data(plain), u)
+    dim = MultiArrayDimension(label="joints", size=7, stride=7)
+    laid_out = serialize_message(Float64MultiArray(layout=MultiArrayLayout(dim=[dim]), data=list(u)))
+    assert float64_multi_array_data(laid_out) is None  # a layout with dimensions: through rclpy
+    np.testing.assert_array_equal(codec.decode_bytes(laid_out), u)
+    bad = u.copy()
+    bad[3] = np.nan
+    with pytest.raises(CommandError, match="not finite for right_e1"):
+        codec.decode_bytes(codec.encode(bad))
+    with pytest.raises(CommandError, match="has 6 values, expected 7"):
+        codec.decode_bytes(serialize_message(Float64MultiArray(data=list(u[:6]))))
+    with pytest.raises(CommandError, match="has 6 values, expected 7"):
+        codec.decode_bytes(
+            serialize_message(Float64MultiArray(layout=MultiArrayLayout(dim=[dim]), data=list(u[:6])))
+        )
+    with pytest.raises(CommandError, match="does not decode"):
+        codec.decode_bytes(b"\x00\x01\x00\x00\x05")
 
 
 @pytest.mark.parametrize("fields", [("position", "velocity", "effort"), ("velocity",)])

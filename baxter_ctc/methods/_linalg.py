@@ -21,10 +21,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-IN1 = numba.types.Array(numba.types.float64, 1, "A", readonly=True)  # also takes writable arrays
-IN2 = numba.types.Array(numba.types.float64, 2, "A", readonly=True)
-OUT1 = numba.types.Array(numba.types.float64, 1, "A")
-_OUT2 = numba.types.Array(numba.types.float64, 2, "A")
+from ..kernels import IN1, IN2, OUT1
+from ..kernels import OUT2 as _OUT2
+
 #: The equality step refuses M P^-1 M^T when its Cholesky factor's smallest diagonal entry, squared,
 #: is below this fraction of the largest's: M (nearly) loses row rank (KC passes its own bound)
 RCOND = 1e-12

@@ -25,10 +25,11 @@ from typing import Any
 
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 
 from ..robot_state import PatchedMessage
 from ..sim import CommandError
-from .fastmsg import message_template, split_stamp
+from .fastmsg import float64_multi_array_data, message_template, split_stamp
 
 COMMAND_FORMATS = ("float64_multi_array", "joint_state", "baxter")
 EXIT_BAD_PARAMETER = 2
@@ -154,22 +155,41 @@ class CommandCodec:
             out[self._index[name]] = v
         return out
 
+    def decode_bytes(self, raw: bytes) -> np.ndarray:
+        """:meth:`decode` of a serialized message: a dimensionless Float64MultiArray is read in place
+        (:func:`~.fastmsg.float64_multi_array_data`), anything else is decoded by rclpy first."""
+        if self.fmt == "float64_multi_array":
+            data = float64_multi_array_data(raw)
+            if data is not None:
+                return self._checked(data)
+        try:
+            msg = deserialize_message(raw, self.msg_type)
+        except Exception as exc:  # noqa: BLE001 - whatever rclpy raises, the command is refused
+            raise CommandError(
+                f"command message does not decode as {self.msg_type.__name__}: {exc}"
+            ) from None
+        return self.decode(msg)
+
     def decode(self, msg: Any) -> np.ndarray:
         """Command in chain order; CommandError for anything unsafe or ambiguous."""
         if self.fmt == "float64_multi_array":
-            u = np.asarray(msg.data, dtype=float)
-            if u.shape != (self.n,):
-                raise CommandError(f"velocity command has {u.size} values, expected {self.n}")
-        elif self.fmt == "joint_state":
+            return self._checked(np.asarray(msg.data, dtype=float))
+        if self.fmt == "joint_state":
             u = self._by_name(msg.name, msg.velocity, "JointState command")
         else:
             if msg.mode != BAXTER_VELOCITY_MODE:
                 raise CommandError(f"JointCommand mode {msg.mode} is not VELOCITY_MODE (2)")
             u = self._by_name(msg.names, msg.command, "JointCommand")
+        return self._checked(u)
+
+    def _checked(self, u: np.ndarray) -> np.ndarray:
+        """u itself when it has the n values and all are finite; CommandError naming the culprit."""
+        if u.shape != (self.n,):
+            raise CommandError(f"velocity command has {u.size} values, expected {self.n}")
+        if np.isfinite(u).all():
+            return u
         bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(u))]
-        if bad:
-            raise CommandError(f"velocity command is not finite for {', '.join(bad)}")
-        return u
+        raise CommandError(f"velocity command is not finite for {', '.join(bad)}")
 
 
 # -- run loop -----------------------------------------------------------------------------------

@@ -123,6 +123,22 @@ def header_stamp_ns(raw: bytes) -> int | None:
     return sec * 1_000_000_000 + nanosec
 
 
+def float64_multi_array_data(raw: bytes) -> np.ndarray | None:
+    """The data of a serialized std_msgs/Float64MultiArray whose layout has no dimensions (what
+    :class:`~.common.CommandCodec` sends), read in place; None for anything else (another
+    encoding, a layout with dimensions, a truncated message), which the caller decodes with rclpy.
+
+    Why: rclpy's own decoding of the sim's command at 1 kHz cost more than the rest of taking it.
+    """
+    if len(raw) < 16 or raw[:2] != b"\x00\x01":
+        return None
+    dims, _data_offset, count = struct.unpack_from("<3I", raw, 4)
+    at = _aligned(16, 8)
+    if dims != 0 or len(raw) < at + 8 * count:
+        return None
+    return np.frombuffer(raw, "<f8", count=count, offset=at)
+
+
 class JointStatePositions:
     """The stamp and the wanted joints' angles, read straight from a JointState's CDR bytes.
 

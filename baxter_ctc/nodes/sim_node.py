@@ -203,7 +203,11 @@ class SimNode(Node):
         self._applied_pub = self.create_publisher(JointState, "~/applied_command", STREAM_QOS)
         hold = self.sim.hold
         self._cmd_sub = self.create_subscription(
-            self.codec.msg_type, self.command_topic, guarded(self, self._on_command, hold), RELIABLE_QOS
+            self.codec.msg_type,
+            self.command_topic,
+            guarded(self, self._on_command, hold),
+            RELIABLE_QOS,
+            raw=True,  # see CommandCodec.decode_bytes
         )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "realtime":
@@ -300,9 +304,9 @@ class SimNode(Node):
         self._applied_pub.publish(self._applied_bytes.fill(self.sim.command, now))
 
     # -- commands -----------------------------------------------------------------------------
-    def _on_command(self, msg: Any) -> None:
+    def _on_command(self, raw: bytes) -> None:
         try:
-            u = self.codec.decode(msg)
+            u = self.codec.decode_bytes(raw)
             self.plant.send(u)  # validates again; clamps to the speed limits when it arrives
         except CommandError as exc:
             self.rejected += 1
