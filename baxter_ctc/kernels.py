@@ -444,8 +444,9 @@ def warm_task(task, q: np.ndarray) -> None:
 
 def warm_up() -> None:
     """:func:`warm_task` for each shipped experiment's task (scripts/quickstart's bootstrap); the
-    methods' and the feed-forward's kernels compile into their caches as their modules import."""
-    from . import servo_feedforward  # noqa: F401 - each compiles its kernel as it imports
+    methods', the feed-forward's and the sim's kernels compile into their caches as their modules
+    import."""
+    from . import servo_feedforward, sim  # noqa: F401 - each compiles its kernels as it imports
     from .config import load_experiment
     from .controller import build_task
     from .methods import _linalg  # noqa: F401

@@ -1,5 +1,6 @@
-"""KC's compiled stacked solve (baxter_ctc.methods._linalg) against LAPACK's Cholesky solve of the
-same system, on the task's own Jacobians and on random ones."""
+"""The compiled solves of baxter_ctc.methods._linalg: KC's stacked solve against LAPACK's Cholesky
+solve of the same system, on the task's own Jacobians and on random ones (the equality step of QP
+and SQP is checked through dense_qp.equality_qp in test_dense_qp)."""
 
 import numpy as np
 import pytest

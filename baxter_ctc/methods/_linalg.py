@@ -34,6 +34,8 @@ def cholesky_in_place(G: np.ndarray, rcond: float) -> bool:
     """G = L L^T: L overwrites G's lower triangle (the upper is left as it was). False when G is
     not positive definite, or min diag(L)^2 < rcond max diag(L)^2."""
     r = G.shape[0]
+    if r == 0:
+        return True  # nothing to factor (no caller passes one; the diagonal below needs a row)
     for j in range(r):
         for i in range(j, r):
             s = G[i, j]
@@ -54,7 +56,7 @@ def cholesky_in_place(G: np.ndarray, rcond: float) -> bool:
 
 @numba.njit(numba.types.none(IN2, _OUT2, numba.types.intp), cache=True, nogil=True)
 def cholesky_solve_in_place(L: np.ndarray, B: np.ndarray, col: int) -> None:
-    """Column ``col`` of B becomes (L L^T)^-1 times itself, L the lower triangle of L."""
+    """Column ``col`` of B becomes (L L^T)^-1 times itself; only L's lower triangle is read."""
     r = L.shape[0]
     for i in range(r):
         s = B[i, col]
