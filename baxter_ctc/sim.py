@@ -181,8 +181,8 @@ class _GuardFloats:
         lim, vmax = sim.limits, sim.velocity_limits.tolist()
         rows = np.array([sim._half_effort, sim._upper_in, sim._lower_in, sim.velocity_limits], dtype=float)
         over = np.array([sim._kv, lim.effort, sim._inv_armature, sim.velocity_limits], dtype=float)
-        self.guard = (rows, over)  # _guard_into's
-        self.overshoot = over  # _may_overshoot's
+        self.guard = rows  # _guard_into's
+        self.overshoot = over  # _guard_into's and _may_overshoot's
         self.overshoot_floats = tuple(over.tolist())
         self.idle = (lim.upper.tolist(), lim.lower.tolist(), vmax, lim.effort.tolist())
         self.diag = np.arange(sim.n) * sim.model.nv + sim._dadr  # (M^-1)_jj in the raveled (n, nv)
@@ -378,7 +378,9 @@ class BaxterSim:
         # with numpy's rule on ties (+0 vs -0): minimum and maximum, and the clip as maximum then
         # minimum, keep the second
         dt = self.model.opt.timestep
-        if not _guard_into(u, d.qpos[f.qadr], qd, d.M[self._madr], *f.guard, self._guard_time, dt, out):
+        if not _guard_into(
+            u, d.qpos[f.qadr], qd, d.M[self._madr], f.guard, f.overshoot, self._guard_time, dt, out
+        ):
             return out
         eased = self._eased(out, qd, 1)
         return out if eased is None else np.array(eased)

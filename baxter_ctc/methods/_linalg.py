@@ -21,15 +21,14 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ..kernels import IN1, IN2, OUT1
-from ..kernels import OUT2 as _OUT2
+from ..kernels import IN1, IN2, OUT1, OUT2
 
 #: The equality step refuses M P^-1 M^T when its Cholesky factor's smallest diagonal entry, squared,
 #: is below this fraction of the largest's: M (nearly) loses row rank (KC passes its own bound)
 RCOND = 1e-12
 
 
-@numba.njit(numba.types.boolean(_OUT2, numba.types.float64), cache=True, nogil=True)
+@numba.njit(numba.types.boolean(OUT2, numba.types.float64), cache=True, nogil=True)
 def cholesky_in_place(G: np.ndarray, rcond: float) -> bool:
     """G = L L^T: L overwrites G's lower triangle (the upper is left as it was). False when G is
     not positive definite, or min diag(L)^2 < rcond max diag(L)^2."""
@@ -54,7 +53,7 @@ def cholesky_in_place(G: np.ndarray, rcond: float) -> bool:
     return not d_min * d_min < rcond * d_max * d_max
 
 
-@numba.njit(numba.types.none(IN2, _OUT2, numba.types.intp), cache=True, nogil=True)
+@numba.njit(numba.types.none(IN2, OUT2, numba.types.intp), cache=True, nogil=True)
 def cholesky_solve_in_place(L: np.ndarray, B: np.ndarray, col: int) -> None:
     """Column ``col`` of B becomes (L L^T)^-1 times itself; only L's lower triangle is read."""
     r = L.shape[0]

@@ -101,7 +101,7 @@ from ..schema import ConfigError, FieldInfo
 from .common import RELIABLE_QOS, CommandCodec, ParameterError, Throttle, guarded, one_line, run_node
 from .controller_outputs import OutputsMixin
 from .controller_params import ExperimentParamsMixin
-from .fastmsg import JointStatePositions
+from .fastmsg import JointStatePositions, split_stamp
 from .holds import HOLD_COMMANDS, HoldsMixin
 from .parameters import reject_unknown
 from .safety import StateWatch
@@ -459,7 +459,7 @@ def trajectory_time_msg(out: ControlOutput) -> TimeMsg:
     own tau keeps its reference in step with the controller's. It can fall before 0 (a first step
     after a hold at the start), which rclpy's Time refuses, hence the message built from its parts.
     """
-    sec, nanosec = divmod(int(round((out.t - out.ahead) * 1e9)), 1_000_000_000)
+    sec, nanosec = split_stamp(round((out.t - out.ahead) * 1e9))
     return TimeMsg(sec=sec, nanosec=nanosec)
 
 
