@@ -449,7 +449,7 @@ def warm_up() -> None:
     from . import servo_feedforward, sim  # noqa: F401 - each compiles its kernels as it imports
     from .config import load_experiment
     from .controller import build_task
-    from .methods import _linalg  # noqa: F401
+    from .methods import _bounds, _linalg  # noqa: F401
 
     for name in ("scleronomic", "rheonomic"):
         cfg = load_experiment(name)

@@ -161,6 +161,11 @@ def build_mujoco_spec(
     # With no geom able to collide the collision pipeline finds nothing, but it still ran every
     # step (broad phase over the body pairs: a sixth of a 1 ms step); off, the numbers are the same.
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    # The URDF's fixed links (base, torso, pedestal, head, arm mount, hand, gripper base, gripper)
+    # are eight of its fifteen bodies; fused into the moving body they hang from, they leave
+    # the same mass distribution and the kinematics pass half the bodies to walk. The sites
+    # below keep the frames (MuJoCo moves them into the fused body, pose unchanged).
+    spec.compiler.fusestatic = True
     for body in spec.bodies:
         if body.name != "world":
             body.gravcomp = 1.0 if gravity_compensation else 0.0

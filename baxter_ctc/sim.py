@@ -96,6 +96,35 @@ def _may_overshoot(u, qd, overshoot, step) -> bool:
     return False
 
 
+@numba.njit(
+    numba.types.boolean(
+        IN1, IN1, IN1, IN1, IN2, numba.types.float64, numba.types.float64, numba.types.float64
+    ),
+    cache=True,
+    nogil=True,
+)
+def _far_from_limits(u, q, qd, m_diag, idle, n_steps, dt, tau) -> bool:
+    """:meth:`BaxterSim._guard_idle` before its easing test, compiled: every joint stays out of the
+    guard's reach for ``n_steps`` at its speed limit and ``u`` is below the guard's admissible
+    speed there. ``idle``: rows upper and lower limit, speed limit, effort. The Python floats'
+    operations in their order (the same decisions); it ran on each period of a batch run."""
+    for j in range(u.shape[0]):
+        vmax = idle[2, j]
+        reach = vmax * n_steps * dt
+        d_hi = idle[0, j] - GUARD_MARGIN - q[j] - reach
+        d_lo = q[j] - idle[1, j] - GUARD_MARGIN - reach
+        if d_hi <= 0.0 or d_lo <= 0.0 or abs(qd[j]) > 0.9 * vmax:
+            return False
+        # the inertia may grow a little along the way: take half the deceleration
+        m = m_diag[j]
+        a = 0.25 * idle[3, j] / (m if m > 1e-9 else 1e-9)
+        hi_a, hi_b = d_hi / tau, math.sqrt(a * d_hi)
+        lo_a, lo_b = d_lo / tau, math.sqrt(a * d_lo)
+        if not (u[j] <= (hi_a if hi_a < hi_b else hi_b) and -u[j] <= (lo_a if lo_a < lo_b else lo_b)):
+            return False
+    return True
+
+
 class CommandError(ValueError):
     """A velocity command that is not safe to apply (NaN, inf, wrong length, unknown joint)."""
 
@@ -169,7 +198,8 @@ def _index(adr: np.ndarray) -> slice | np.ndarray:
 
 class _GuardFloats:
     """The guard's per-joint constants, fixed at construction: arrays for its compiled parts
-    (:func:`_guard_into`, :func:`_may_overshoot`), plain floats for the parts in Python.
+    (:func:`_guard_into`, :func:`_may_overshoot`, :func:`_far_from_limits`), plain floats for the
+    part in Python (:meth:`BaxterSim._eased`), and the state's addresses as slices.
 
     Why: the guard runs every physics step; on 7 joints plain-float math is several times
     cheaper than a dozen small numpy calls, and it computes the same IEEE operations.
@@ -178,13 +208,14 @@ class _GuardFloats:
     def __init__(self, sim: BaxterSim) -> None:
         self.qadr = _index(sim._qadr)
         self.dadr = _index(sim._dadr)
-        lim, vmax = sim.limits, sim.velocity_limits.tolist()
+        self.act = _index(sim._act)
+        lim = sim.limits
         rows = np.array([sim._half_effort, sim._upper_in, sim._lower_in, sim.velocity_limits], dtype=float)
         over = np.array([sim._kv, lim.effort, sim._inv_armature, sim.velocity_limits], dtype=float)
         self.guard = rows  # _guard_into's
         self.overshoot = over  # _guard_into's and _may_overshoot's
         self.overshoot_floats = tuple(over.tolist())
-        self.idle = (lim.upper.tolist(), lim.lower.tolist(), vmax, lim.effort.tolist())
+        self.idle = np.array([lim.upper, lim.lower, sim.velocity_limits, lim.effort], dtype=float)
         self.diag = np.arange(sim.n) * sim.model.nv + sim._dadr  # (M^-1)_jj in the raveled (n, nv)
 
 
@@ -261,18 +292,19 @@ class BaxterSim:
     def time(self) -> float:
         return float(self.data.time)
 
+    # (through the addresses as slices where they run on, as they do here: one copy, no gather)
     @property
     def q(self) -> np.ndarray:
-        return self.data.qpos[self._qadr].copy()
+        return self.data.qpos[self._floats.qadr].copy()
 
     @property
     def qd(self) -> np.ndarray:
-        return self.data.qvel[self._dadr].copy()
+        return self.data.qvel[self._floats.dadr].copy()
 
     @property
     def effort(self) -> np.ndarray:
         """Servo torques (N m)."""
-        return self.data.actuator_force[self._act].copy()
+        return self.data.actuator_force[self._floats.act].copy()
 
     @property
     def command(self) -> np.ndarray:
@@ -280,8 +312,8 @@ class BaxterSim:
 
     def measurement(self) -> np.ndarray:
         """[theta, theta_dot, effort] in one (3 n,) array: what a joint state carries, in one copy."""
-        d = self.data
-        return np.concatenate([d.qpos[self._qadr], d.qvel[self._dadr], d.actuator_force[self._act]])
+        d, f = self.data, self._floats
+        return np.concatenate([d.qpos[f.qadr], d.qvel[f.dadr], d.actuator_force[f.act]])
 
     # -- commands -----------------------------------------------------------------------------
     def validate_command(self, u: Sequence[float]) -> np.ndarray:
@@ -429,26 +461,20 @@ class BaxterSim:
         to change the command: then MuJoCo may take all the steps in one C call."""
         f = self._floats
         d = self.data
-        dt = self.model.opt.timestep
-        tau = self.settings.limit_guard_time
-        u_all, qd_all = self._command.tolist(), d.qvel[f.dadr].tolist()
-        # plain floats, the array form's operations in its order (see guarded)
-        for q, qd, m, u, up, low, vmax, eff in zip(
-            d.qpos[f.qadr].tolist(), qd_all, d.M[self._madr].tolist(), u_all, *f.idle
+        qd = d.qvel[f.dadr]
+        if not _far_from_limits(
+            self._command,
+            d.qpos[f.qadr],
+            qd,
+            d.M[self._madr],
+            f.idle,
+            float(n_steps),
+            self.model.opt.timestep,
+            self.settings.limit_guard_time,
         ):
-            reach = vmax * n_steps * dt
-            d_hi = up - GUARD_MARGIN - q - reach
-            d_lo = q - low - GUARD_MARGIN - reach
-            if d_hi <= 0.0 or d_lo <= 0.0 or abs(qd) > 0.9 * vmax:
-                return False
-            # the inertia may grow a little along the way: take half the deceleration
-            a = 0.25 * eff / (m if m > 1e-9 else 1e-9)
-            hi_a, hi_b = d_hi / tau, math.sqrt(a * d_hi)
-            lo_a, lo_b = d_lo / tau, math.sqrt(a * d_lo)
-            if not (u <= (hi_a if hi_a < hi_b else hi_b) and -u <= (lo_a if lo_a < lo_b else lo_b)):
-                return False
-        eased = self._eased(self._command, d.qvel[f.dadr], n_steps)
-        return eased is None or eased == u_all
+            return False
+        eased = self._eased(self._command, qd, n_steps)
+        return eased is None or eased == self._command.tolist()
 
     def step(self, n_steps: int = 1) -> None:
         """Advance ``n_steps`` physics steps under the held command."""

@@ -85,9 +85,10 @@ def test_the_batch_metrics_reuse_only_the_controllers_exact_kinematics(name: str
 
 
 @pytest.mark.parametrize("a_max", [None, 8.0])
-def test_limit_bounds_in_floats_give_the_array_forms_numbers(a_max: float | None) -> None:
-    """The bounds in plain floats against the array form, bit for bit (signed zeros included),
-    over angles inside, past and exactly at the planning limits."""
+def test_compiled_limit_bounds_give_the_array_forms_numbers(a_max: float | None) -> None:
+    """The compiled bounds (methods._bounds) against the array form, bit for bit (signed zeros
+    included), over angles inside, past and exactly at the planning limits, read from a read-only
+    strided view as well; a NaN angle takes the array form."""
     from baxter_ctc.controller import Controller
 
     ctrl = Controller(load_experiment("scleronomic"), "sqp")
@@ -100,6 +101,13 @@ def test_limit_bounds_in_floats_give_the_array_forms_numbers(a_max: float | None
         if k % 3 == 0:
             j = rng.integers(7)
             q[j] = (lo if k % 2 else hi)[j]
+        if k % 5 == 0:  # a column of a read-only table: strided, not writeable
+            table = np.repeat(q[:, None], 2, axis=1)
+            table.flags.writeable = False
+            q = table[:, 1]
+        if k == 7:
+            q = q.copy()
+            q[2] = np.nan
         fast = m.limit_bounds(q)
         slow = m._limit_bounds_arrays(q, m.T)
         assert all(f.tobytes() == s.tobytes() for f, s in zip(fast, slow)), q

@@ -45,10 +45,15 @@ def test_link_poses_match_mujoco_and_the_kinematics() -> None:
         q = rng.uniform(sim.limits.lower, sim.limits.upper)
         sim.reset(q)
         poses = model.link_poses(dict(zip(RIGHT_ARM_JOINTS, q)))
-        for link in (*RIGHT_ARM_LINKS, "right_hand"):
+        for link in RIGHT_ARM_LINKS:
             body = sim.model.body(link).id
             np.testing.assert_allclose(poses[link][0], sim.data.xpos[body], atol=1e-12)
             np.testing.assert_allclose(poses[link][1], sim.data.xmat[body].reshape(3, 3), atol=1e-12)
+        # the fixed links are fused into the wrist in MuJoCo; their sites keep the frames
+        for link in ("right_hand", "right_gripper"):
+            site = sim.model.site(link).id
+            np.testing.assert_allclose(poses[link][0], sim.data.site_xpos[site], atol=1e-12)
+            np.testing.assert_allclose(poses[link][1], sim.data.site_xmat[site].reshape(3, 3), atol=1e-12)
         np.testing.assert_allclose(poses["right_gripper"][0], kin.end_effector_position(q), atol=1e-12)
         # every quaternion is a unit one
         np.testing.assert_allclose(

@@ -145,3 +145,31 @@ def test_bad_commands_are_rejected_and_the_last_safe_one_kept(sim, bad, message)
 def test_reset_rejects_angles_outside_limits(sim):
     with pytest.raises(ValueError, match="right_e1"):
         sim.reset([0, 0, 0, -1.0, 0, 0, 0])
+
+
+def test_many_steps_at_once_give_the_single_steps_states(monkeypatch):
+    """step(n) takes MuJoCo's n steps in one call only where the guard would change nothing
+    (_guard_idle): the states are then those of n single steps, bit for bit, near the limits
+    and far from them; both paths are taken."""
+    rng = np.random.default_rng(11)
+    bulk, single = BaxterSim(SimSettings(), Q0), BaxterSim(SimSettings(), Q0)
+    idle = []
+    guard_idle = BaxterSim._guard_idle
+    monkeypatch.setattr(
+        BaxterSim, "_guard_idle", lambda self, n: idle.append(guard_idle(self, n)) or idle[-1]
+    )
+    lim = bulk.limits
+    for k in range(120):
+        if k % 20 == 0:
+            q0 = rng.uniform(lim.lower + 0.05, lim.upper - 0.05)
+            bulk.reset(q0)
+            single.reset(q0)
+        u = rng.uniform(-1.0, 1.0, 7) * bulk.velocity_limits * (0.05 if k % 2 else 0.5)
+        bulk.set_command(u)
+        single.set_command(u)
+        for n in rng.integers(2, 60, size=3):  # the servos settle under the held command
+            bulk.step(int(n))
+            for _ in range(n):
+                single.step(1)
+            assert bulk.q.tobytes() == single.q.tobytes() and bulk.qd.tobytes() == single.qd.tobytes(), k
+    assert any(idle) and not all(idle)

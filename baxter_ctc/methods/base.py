@@ -32,6 +32,7 @@ import numpy as np
 from ..model import JointLimits
 from ..schema import TaggedUnion, setting
 from ..task import TaskState, TrackingTask
+from ._bounds import limit_bounds_into
 
 
 @dataclass
@@ -122,7 +123,7 @@ class TrackingMethod(ABC):
         #: joint-limit terms), set each period by the controller (``manipulability.ramp_time``)
         self.secondary_weight = 1.0  # applied through soft_started
         self._memos: dict[str, tuple] = {}  # the last limit and velocity bounds, see _remembered
-        self._bound_floats: tuple | None = None  # limit_bounds' per-joint constants, see there
+        self._bound_consts: tuple | None = None  # limit_bounds' per-joint constants, see there
 
     @property
     def T(self) -> float:
@@ -179,10 +180,13 @@ class TrackingMethod(ABC):
     ) -> tuple[np.ndarray, np.ndarray]:
         """The last bounds of this ``name``, read-only, while ``key`` (q, and u_prev for the rate
         window) and the settings they are made of are unchanged; else ``compute(q)``'s."""
-        deps = (self.params, self.a_max, self.limits, self.vmax)
+        params, a_max, limits, vmax = self.params, self.a_max, self.limits, self.vmax
         memo = self._memos.get(name)
-        if memo is not None and memo[0] == key and all(a is b for a, b in zip(memo[1], deps)):
-            return memo[2]
+        if memo is not None and memo[0] == key:
+            d = memo[1]  # spelt out: a generator over the pairs cost a third of a hit
+            if d[0] is params and d[1] is a_max and d[2] is limits and d[3] is vmax:
+                return memo[2]
+        deps = (params, a_max, limits, vmax)
         bounds = compute(q)
         for b in bounds:
             b.flags.writeable = False
@@ -216,10 +220,16 @@ class TrackingMethod(ABC):
         return self._remembered("limit", q.tobytes(), self._limit_bounds_at, q)
 
     def _limit_bounds_at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        T = self.T
-        ql = q.tolist()
-        if len(ql) == self.n and all(map(math.isfinite, ql)):
-            return self._limit_bounds_floats(ql, T)
+        T = float(self.params.T)
+        limits, vmax, a_max = self.limits, self.vmax, self.a_max
+        c = self._bound_consts
+        if c is None or not (c[0] is limits and c[1] is vmax and c[2] is a_max):
+            a = np.zeros(0) if a_max is None else a_max
+            rows = (limits.upper, limits.lower, vmax, a)
+            c = self._bound_consts = (limits, vmax, a_max, *(np.array(r, dtype=float) for r in rows))
+        lo, hi = np.empty(self.n), np.empty(self.n)
+        if q.shape == (self.n,) and limit_bounds_into(q, c[3], c[4], c[5], c[6], T, lo, hi):  # finite
+            return lo, hi
         return self._limit_bounds_arrays(q, T)
 
     def _limit_bounds_arrays(self, q: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
@@ -237,35 +247,6 @@ class TrackingMethod(ABC):
         hi = np.minimum(np.maximum(r_hi, -vmax), vmax)
         lo = np.minimum(np.maximum(-r_lo, -vmax), vmax)
         return np.minimum(lo, hi), hi
-
-    def _limit_bounds_floats(self, ql: list[float], T: float) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`limit_bounds` in plain floats for finite angles: the array form's operations in
-        its order, with numpy's choice on ties (minimum and maximum keep the second operand), so
-        the same numbers at a quarter of the cost (seven joints make numpy's per-call cost most of it)."""
-        key = (self.limits, self.vmax, self.a_max)
-        consts = self._bound_floats
-        if consts is None or any(a is not b for a, b in zip(consts[0], key)):
-            a = [None] * self.n if self.a_max is None else self.a_max.tolist()
-            rows = (self.limits.upper.tolist(), self.limits.lower.tolist(), self.vmax.tolist(), a)
-            consts = self._bound_floats = (key, list(zip(*rows)))
-        TT = T * T
-        los, his = [], []
-        for qj, (up, low, vm, a) in zip(ql, consts[1]):
-            d_hi, d_lo = up - qj, qj - low
-            if a is None:
-                r_hi, r_lo = d_hi / T, d_lo / T
-            else:  # max(d, 0) = d where d > 0
-                r_hi = a * (math.sqrt(TT + 2.0 * d_hi / a) - T) if d_hi > 0.0 else d_hi / T
-                r_lo = a * (math.sqrt(TT + 2.0 * d_lo / a) - T) if d_lo > 0.0 else d_lo / T
-            nv = -vm
-            h = r_hi if r_hi > nv else nv
-            h = h if h < vm else vm
-            lo = -r_lo
-            lo = lo if lo > nv else nv
-            lo = lo if lo < vm else vm
-            los.append(lo if lo < h else h)
-            his.append(h)
-        return np.array(los), np.array(his)
 
     @abstractmethod
     def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
