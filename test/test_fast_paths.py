@@ -113,6 +113,50 @@ def test_compiled_limit_bounds_give_the_array_forms_numbers(a_max: float | None)
         assert all(f.tobytes() == s.tobytes() for f, s in zip(fast, slow)), q
 
 
+def _awkward(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Random values with exact ties, signed zeros and now and then a NaN."""
+    x = rng.normal(size=n)
+    x[rng.random(n) < 0.2] = 0.0
+    x[rng.random(n) < 0.2] *= -0.0
+    if rng.random() < 0.1:
+        x[rng.integers(n)] = np.nan
+    return x
+
+
+def test_sqps_compiled_step_arithmetic_gives_the_numpy_forms_bits() -> None:
+    """SQP's trust region, scaled step problem and clamped iterate (methods._bounds) against the
+    numpy expressions they replace, over ties, signed zeros and NaN (which must stay NaN: a NaN
+    command is caught downstream, a clamped one would not be)."""
+    from baxter_ctc.methods._bounds import scaled_step_problem_into, step_within_into, trust_region_into
+
+    rng = np.random.default_rng(8)
+    n = 7
+    nan_seen = 0
+    for _ in range(3000):
+        lo, hi, u, du = (_awkward(rng, n) for _ in range(4))
+        hi = np.where(rng.random(n) < 0.2, lo, hi)  # ties between the bounds
+        eps = float(rng.choice([0.0, 0.1, 2.0]))
+        tlo, thi = np.empty(n), np.empty(n)
+        ok = trust_region_into(lo, hi, u, eps, tlo, thi)
+        want_lo, want_hi = np.maximum(lo, u - eps), np.minimum(hi, u + eps)
+        assert _same(tlo, want_lo) and _same(thi, want_hi) and ok == bool((want_lo <= want_hi).all())
+        out = np.empty(n)
+        biggest = step_within_into(u, du, lo, hi, out)
+        assert _same(out, np.minimum(np.maximum(u + du, lo), hi))
+        assert _same(biggest, np.abs(du).max())
+        nan_seen += bool(np.isnan(biggest))
+        B = rng.normal(size=(n, n))
+        B[rng.random((n, n)) < 0.3] = -0.0
+        rho = float(rng.uniform(1e-3, 2.0))
+        P, g_s, lo_s, hi_s = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n)
+        scale = scaled_step_problem_into(B, rho, du, lo, hi, u, P, g_s, lo_s, hi_s)
+        want = B + rho * np.eye(n)
+        want_scale = float(want.diagonal().max())
+        assert _same(scale, want_scale) and _same(P, want / want_scale) and _same(g_s, du / want_scale)
+        assert _same(lo_s, lo - u) and _same(hi_s, hi - u)
+    assert nan_seen > 50
+
+
 def test_velocity_bounds_are_reused_only_at_the_same_angles_command_and_settings() -> None:
     from baxter_ctc.controller import Controller
 

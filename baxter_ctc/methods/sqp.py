@@ -79,9 +79,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..manipulability import NORMALISATIONS, identity, normalised, peaks_for
+from ..manipulability import NORMALISATIONS, normalised, peaks_for
 from ..schema import setting
 from ..task import TaskState
+from ._bounds import scaled_step_problem_into, step_within_into, trust_region_into
 from .base import MethodParams, Reference, StepInfo, TrackingMethod, register
 from .degradation import GUARD_OPEN, guard_row, guard_target
 
@@ -228,9 +229,8 @@ class SequentialQuadraticProgramming(TrackingMethod):
     def solve(self, q: np.ndarray, ts: TaskState, ref: Reference) -> tuple[np.ndarray, StepInfo]:
         p: SQPParams = self.params  # type: ignore[assignment]
         lo, hi = self.velocity_bounds(q)
-        tlo = np.maximum(lo, self.u_prev - p.epsilon)
-        thi = np.minimum(hi, self.u_prev + p.epsilon)
-        attempts = [(tlo, thi)] if (tlo <= thi).all() else []
+        tlo, thi = np.empty(self.n), np.empty(self.n)  # max(lo, u_prev - eps), min(hi, u_prev + eps)
+        attempts = [(tlo, thi)] if trust_region_into(lo, hi, self.u_prev, float(p.epsilon), tlo, thi) else []
         attempts.append((lo, hi))
         iterations = 0
         solve = self._solve_osqp if p.solver == "osqp" else self._solve_within
@@ -336,10 +336,15 @@ class SequentialQuadraticProgramming(TrackingMethod):
         keep = max(0.0, 1.0 - self.T / tau)
         return ref.p_d_next - keep * (ref.p_d - ts.p_e)
 
-    def _residuals(self, s: TaskState, A_now, s_c: float, u: np.ndarray, ref: Reference) -> np.ndarray:
+    def _period_A(self, s: TaskState, A_now: np.ndarray | float, s_c: float) -> np.ndarray | None:
+        """The constraint's A over the period at the prediction s (A_now + s_c A'), None without one."""
+        return A_now + s_c * s.A if self.task.m else None
+
+    def _residuals(
+        self, s: TaskState, A: np.ndarray | None, s_c: float, u: np.ndarray, ref: Reference
+    ) -> np.ndarray:
         r = self._target - s.p_e
-        if self.task.m:
-            A = A_now + s_c * s.A
+        if A is not None:
             r = np.concatenate((r, A @ u - (ref.v_d if s_c < 1.0 else ref.v_d_next)))
         return r
 
@@ -364,7 +369,6 @@ class SequentialQuadraticProgramming(TrackingMethod):
         if qp is None:
             qp = DenseQP(eps=1e-10, max_iter=4000, kkt_first=p.kkt_first)
             setattr(self, name, qp)
-        eye = identity(n)  # read-only, built once
         self._target = self._tracking_target(ts, ref)
         u = np.minimum(np.maximum(self.u_prev, blo), bhi)
         width = max(float((bhi - blo).max()), 1e-9)
@@ -384,9 +388,10 @@ class SequentialQuadraticProgramming(TrackingMethod):
             # raised to a proximal weight when that alone would let no step reach a corner of the
             # box (module notes); scaled to a unit diagonal for OSQP's tolerances
             rho = lam if min_norm else max(lam, boost * float(np.abs(g_obj).max()) / (100.0 * width), 1e-12)
-            P = B + rho * eye
-            scale = float(P.diagonal().max())
-            du, status, _ = qp.solve(P / scale, g / scale, Jc, l_c, u_c, blo - u, bhi - u)
+            P_s, g_s, lo_s, hi_s = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n)
+            # (B + rho I) / scale, g / scale, blo - u and bhi - u; scale = max diag(B + rho I)
+            scale = scaled_step_problem_into(B, rho, g, blo, bhi, u, P_s, g_s, lo_s, hi_s)
+            du, status, _ = qp.solve(P_s, g_s, Jc, l_c, u_c, lo_s, hi_s)
             if du is None and it == 1:
                 return u, False, status, it
             if du is None:  # OSQP short of its tolerance on a refinement: keep the iterate
@@ -400,8 +405,10 @@ class SequentialQuadraticProgramming(TrackingMethod):
                 reverse = float(du @ du_last) < 0.0
                 boost = boost * 4.0 if reverse else max(boost / 4.0, self.PROXIMAL_FLOOR)
             du_last = du
-            u = np.minimum(np.maximum(u + du, blo), bhi)
-            if np.abs(du).max() * T < p.step_tol:
+            u_next = np.empty(n)
+            biggest = step_within_into(u, du, blo, bhi, u_next)  # u_next = min(max(u + du, blo), bhi)
+            u = u_next
+            if biggest * T < p.step_tol:
                 converged = True
                 break
         self._B = B
@@ -421,17 +428,19 @@ class SequentialQuadraticProgramming(TrackingMethod):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The step's rows at the iterate u: tracking -T J_e, each constraint's A (at the period's
         end or midpoint, with its dA u term) and, near a rank loss, the guard row; their bounds."""
-        T = self.T
-        c = self._residuals(s, A_now, s_c, u, ref)
-        rows = [-T * s.J_e[:3]]
-        if self.task.m:
-            rows.append(A_now + s_c * s.A + s_c * T * (s.dA @ u).T)
+        T, m = self.T, self.task.m
+        A = self._period_A(s, A_now, s_c)  # shared by the residuals and the rows
+        c = self._residuals(s, A, s_c, u, ref)
+        Jc = np.empty((3 + m + (s_min is not None), self.n))
+        np.multiply(s.J_e[:3], -T, out=Jc[:3])  # -T J_e
+        if A is not None:
+            np.add(A, s_c * T * (s.dA @ u).T, out=Jc[3 : 3 + m])
         l_c = u_c = -c
         if s_min is not None:
             g_s, b_s = guard_row(self, s.A, s.dA, q + u * T, s_min)
-            rows.append(g_s[None, :])
+            Jc[3 + m] = g_s
             l_c, u_c = np.append(-c, b_s), np.append(-c, GUARD_OPEN)
-        return np.concatenate(rows), l_c, u_c
+        return Jc, l_c, u_c
 
     def _checked_iterate(
         self, q: np.ndarray, u: np.ndarray, A_now: np.ndarray | float, s_c: float, ref: Reference, it: int
@@ -439,6 +448,6 @@ class SequentialQuadraticProgramming(TrackingMethod):
         """The loop ended on the iteration limit, not on a negligible step: the last step's own
         linearisation error is second order in |du| T, so check the residual itself."""
         s = self.task.evaluate(q + u * self.T, gradients=False)
-        residual = float(np.max(np.abs(self._residuals(s, A_now, s_c, u, ref))))
+        residual = float(np.max(np.abs(self._residuals(s, self._period_A(s, A_now, s_c), s_c, u, ref))))
         ok = residual <= self.params.feasibility_tol
         return u, ok, "ok (iteration limit)" if ok else f"infeasible (residual {residual:.2e})", it
