@@ -134,7 +134,10 @@ def guard_floor(method) -> float:
     """The conditioning floor: the largest |v_d| the run has asked for (``method.v_d_peak``, so
     that a v_d through zero does not let the arm straighten before it grows again) over
     GUARD_SPEED_FRACTION of the slowest speed limit; 0 (no guard) for a scleronomic constraint."""
-    return getattr(method, "v_d_peak", 0.0) / (GUARD_SPEED_FRACTION * float(np.min(method.vmax)))
+    peak = getattr(method, "v_d_peak", 0.0)
+    if not peak:  # no v_d yet (or a scleronomic one): no floor, whatever the speed limits
+        return 0.0
+    return peak / (GUARD_SPEED_FRACTION * float(np.min(method.vmax)))
 
 
 def guard_target(method, A: np.ndarray, band: bool = True) -> float | None:

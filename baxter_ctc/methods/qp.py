@@ -36,6 +36,7 @@ from ..manipulability import (
     NORMALISATIONS,
     check_loop_gain,
     gain_at,
+    identity,
     normalised,
     normalised_hessian,
     peaks_for,
@@ -159,7 +160,7 @@ class QuadraticProgramming(TrackingMethod):
         n = self.n
         if p.alpha_b == 0.0 and p.alpha_r == 0.0:
             return np.zeros(n), np.zeros((n, n))
-        E = np.eye(n)
+        E = identity(n)  # read-only: the difference quotients only read its rows
         if p.derivatives == "thesis":
             d = p.delta
             f0 = self._weighted_w(q)
@@ -205,9 +206,9 @@ class QuadraticProgramming(TrackingMethod):
         n = self.n
         g, H = self.objective_model(q, ts)
         g, H = self.soft_started(g, H)  # manipulability.ramp_time
-        P = psd_part(-H) + p.damping * np.eye(n)
+        P = psd_part(-H) + p.damping * identity(n)
         Je = ts.J_e[:3]
-        M = np.vstack((Je, ts.A))
+        M = np.concatenate((Je, ts.A))  # both 2-D: vstack's own checks cost more than the copy
         b = np.concatenate((ref.p_d_dot + gain_at(p.k_1, p.T, p.gain_period) * (ref.p_d - ts.p_e), ref.v_d))
         lo_u, hi_u = self.velocity_bounds(q)
         if self._solver is None:
