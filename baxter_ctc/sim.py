@@ -201,8 +201,9 @@ class _GuardFloats:
     (:func:`_guard_into`, :func:`_may_overshoot`, :func:`_far_from_limits`), plain floats for the
     part in Python (:meth:`BaxterSim._eased`), and the state's addresses as slices.
 
-    Why: the guard runs every physics step; on 7 joints plain-float math is several times
-    cheaper than a dozen small numpy calls, and it computes the same IEEE operations.
+    Why: the guard runs every physics step; on 7 joints one compiled call (or, for the easing,
+    plain floats) is several times cheaper than a dozen small numpy calls, and computes the same
+    IEEE operations.
     """
 
     def __init__(self, sim: BaxterSim) -> None:
@@ -470,7 +471,7 @@ class BaxterSim:
             f.idle,
             float(n_steps),
             self.model.opt.timestep,
-            self.settings.limit_guard_time,
+            self._guard_time,
         ):
             return False
         eased = self._eased(self._command, qd, n_steps)

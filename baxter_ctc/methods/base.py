@@ -220,7 +220,7 @@ class TrackingMethod(ABC):
         return self._remembered("limit", q.tobytes(), self._limit_bounds_at, q)
 
     def _limit_bounds_at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        T = float(self.params.T)
+        T = self.T
         limits, vmax, a_max = self.limits, self.vmax, self.a_max
         c = self._bound_consts
         if c is None or not (c[0] is limits and c[1] is vmax and c[2] is a_max):
