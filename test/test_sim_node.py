@@ -131,6 +131,36 @@ def test_bad_commands_are_rejected_and_the_sim_holds(ros_env: dict[str, str], tm
 
 
 @pytest.mark.timeout(90)
+def test_unheard_streams_are_not_written(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """A realtime sim writes /clock only once a reader matches (nodes.common.heard): the first
+    /clock a late reader gets is one of the first few the sim wrote, while the joint states, read
+    all along, have gone out at every state meanwhile. Both writers number what they write."""
+    sim = start("sim", {"mode": "realtime"}, ros_env, tmp_path)
+    probe = Probe(ros_env)
+    try:
+        states: list[int] = []
+        clocks: list[int] = []
+
+        def numbered(into: list[int]):
+            return lambda _msg, info: into.append(int(info["publication_sequence_number"]))
+
+        probe.node.create_subscription(JointState, "/joint_states", numbered(states), 100)
+        assert probe.spin_until(lambda: len(states) > 500, 30, alive=[sim]), "no joint states"
+        probe.node.create_subscription(Clock, "/clock", numbered(clocks), 100)
+        assert probe.spin_until(lambda: len(clocks) > 50, 30, alive=[sim]), "no /clock once read"
+        written_before = states[-1]  # the states written up to about the time /clock was read
+        assert written_before > 500
+        assert clocks[0] < 0.2 * written_before, (
+            f"the first /clock read is sample number {clocks[0]}: the ones before it were written "
+            f"while nobody read them ({written_before} joint states by then)"
+        )
+    finally:
+        probe.close()
+        codes = stop_all(sim)
+    assert codes["sim"] == 0, stderr_text(sim)
+
+
+@pytest.mark.timeout(90)
 def test_joint_state_commands_by_name_and_unknown_names(ros_env: dict[str, str], tmp_path: Path) -> None:
     """JointState commands map by name in any order; an unknown or missing name is rejected and
     the lockstep sim still advances under the last safe command (it must never stall a run)."""

@@ -63,6 +63,19 @@ LATCHED_QOS = QoSProfile(
 )
 
 
+def heard(publisher: Any) -> bool:
+    """Whether a subscription is matched to ``publisher`` now; the per-period streams publish only then.
+
+    Why: on these volatile topics a message sent with no reader matched reaches nobody, not even a
+    reader that matches later, yet rclpy and the middleware still copy it into the writer's
+    history. Measured here, a publish with no reader in a 1 kHz loop that sleeps between periods
+    took 9 us median and 15 us mean (p99 85 us); the check takes 1.2 us. In the bench's realtime
+    runs nothing reads the sim's ``/clock`` and ``~/applied_command``. Latched topics and the
+    command are always published.
+    """
+    return publisher.get_subscription_count() > 0
+
+
 class ParameterError(ValueError):
     """A parameter the node cannot start with; printed as one line that names it."""
 

@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import String
 
 from ..controller import ControlOutput
-from .common import LATCHED_QOS, RELIABLE_QOS, STREAM_QOS
+from .common import LATCHED_QOS, RELIABLE_QOS, STREAM_QOS, heard
 from .diagnostics import Diagnostics, make_status
 from .fastmsg import joint_state_template, split_stamp, stamped_xyz_template
 
@@ -117,22 +117,31 @@ class OutputsMixin:
         self._send(self.codec.encode(u, stamp))
 
     def _publish_diagnostics(self, out: ControlOutput, u: np.ndarray, stamp_ns: int) -> None:
+        """The step's streams, each only while someone reads it (:func:`.common.heard`)."""
         stamp = split_stamp(stamp_ns)
         # first: its publish time is the command's (latency measurements)
-        self._echo_pub.publish(self._echo_bytes.fill(u, stamp))
+        if heard(self._echo_pub):
+            self._echo_pub.publish(self._echo_bytes.fill(u, stamp))
         info = out.info
-        flag = 1.0 if info.fallback else (-1.0 if info.degraded else 0.0)  # ~/solve z
-        self._solve_pub.publish(
-            self._triple(self._vector_bytes, stamp, info.solve_time, info.iterations, flag)
-        )
+        if heard(self._solve_pub):
+            flag = 1.0 if info.fallback else (-1.0 if info.degraded else 0.0)  # ~/solve z
+            self._solve_pub.publish(
+                self._triple(self._vector_bytes, stamp, info.solve_time, info.iterations, flag)
+            )
         if (self.steps - 1) % self._diagnostics_every and not out.finished:
             return
-        self._desired_pub.publish(self._point_bytes.fill(out.p_d, stamp))
-        self._actual_pub.publish(self._point_bytes.fill(out.p_e, stamp))
-        self._error_pub.publish(self._error_bytes.fill(out.error, stamp))
-        self._manip_pub.publish(self._triple(self._vector_bytes, stamp, out.w_b, out.w_r, 0.0))
+        for pub, template, xyz in (
+            (self._desired_pub, self._point_bytes, out.p_d),
+            (self._actual_pub, self._point_bytes, out.p_e),
+            (self._error_pub, self._error_bytes, out.error),
+        ):
+            if heard(pub):
+                pub.publish(template.fill(xyz, stamp))
+        if heard(self._manip_pub):
+            self._manip_pub.publish(self._triple(self._vector_bytes, stamp, out.w_b, out.w_r, 0.0))
         for k, pub in enumerate(self._constraint_pubs):
-            pub.publish(self._triple(self._vector_bytes, stamp, out.v_c[k], out.v_d[k], out.drift[k]))
+            if heard(pub):
+                pub.publish(self._triple(self._vector_bytes, stamp, out.v_c[k], out.v_d[k], out.drift[k]))
 
     def _triple(self, template: Any, stamp: tuple[int, int], x: float, y: float, z: float) -> bytes:
         xyz = self._xyz

@@ -7,7 +7,8 @@ sends, with :mod:`baxter_ctc.robot_state` doing the kinematics:
   the recorder that starts later still gets it;
 * ``tf`` (tf2_msgs/TFMessage; ``/tf`` in the root namespace): one transform per URDF joint, parent -> child, for the joint
   states received, thinned by stamp to ``publish_frequency`` (:class:`~baxter_ctc.robot_state.StampThrottle`),
-  each stamped with its state's stamp. Fixed joints go out with the moving ones so that one
+  each stamped with its state's stamp, while a reader is matched (:func:`.common.heard`: with
+  none the transforms are not even computed). Fixed joints go out with the moving ones so that one
   topic is enough to draw the arm from a bag. The states arrive as serialized bytes: of those
   the throttle drops only the stamp is read (:func:`~.fastmsg.header_stamp_ns`);
 * ``desired_path`` (visualization_msgs/Marker, LINE_STRIP in the URDF's root frame): the
@@ -37,7 +38,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
 from ..robot_state import DesiredPath, PatchedMessage, RobotModelTransforms, StampThrottle
-from .common import LATCHED_QOS, STREAM_QOS, ParameterError, guarded, one_line, run_node
+from .common import LATCHED_QOS, STREAM_QOS, ParameterError, guarded, heard, one_line, run_node
 from .fastmsg import header_stamp_ns, message_template
 from .parameters import declare_schema, reject_unknown
 from .scheduling import apply_realtime_priority
@@ -149,7 +150,7 @@ class RobotStateNode(Node):
             stamp = msg.header.stamp
             admitted = self._throttle.admit(stamp.sec * 1_000_000_000 + stamp.nanosec)
         positions = dict(zip(msg.name, msg.position))
-        if admitted and self._tf_pub is not None:
+        if admitted and self._tf_pub is not None and heard(self._tf_pub):  # FK only for a reader
             self._publish_tf(positions, msg.header.stamp)
             self.transforms_sent += 1
         if not self._marker_sent and self._cfg is not None:

@@ -3,7 +3,8 @@
 A thin adapter over :class:`baxter_ctc.sim.BaxterSim`, the same plant the batch runner steps. It
 publishes sensor_msgs/JointState (stamped, positions, velocities, efforts) and rosgraph_msgs/Clock
 on ``/clock``, and takes joint velocity commands in one of three formats (see
-:mod:`baxter_ctc.nodes.common`).
+:mod:`baxter_ctc.nodes.common`). Each of its streams is written only while a reader is matched
+(:func:`~baxter_ctc.nodes.common.heard`); in the launcher's realtime runs nothing reads ``/clock``.
 
 Timing modes (parameter ``mode``):
 
@@ -66,6 +67,7 @@ from .common import (
     Throttle,
     error_kind,
     guarded,
+    heard,
     one_line,
     run_node,
 )
@@ -299,9 +301,12 @@ class SimNode(Node):
         else:
             self._js_values[self._js_slots] = np.concatenate([sample.q, sample.qd, sample.effort])
             measured = split_stamp(self._epoch_ns + int(round(sample.step * self.dt * 1e9)))
-        self._js_pub.publish(self._js_bytes.fill(self._js_values, measured))
-        self._clock_pub.publish(self._clock_bytes.fill(self._no_doubles, now))
-        self._applied_pub.publish(self._applied_bytes.fill(self.sim.command, now))
+        if heard(self._js_pub):
+            self._js_pub.publish(self._js_bytes.fill(self._js_values, measured))
+        if heard(self._clock_pub):
+            self._clock_pub.publish(self._clock_bytes.fill(self._no_doubles, now))
+        if heard(self._applied_pub):
+            self._applied_pub.publish(self._applied_bytes.fill(self.sim.command, now))
 
     # -- commands -----------------------------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:
