@@ -158,3 +158,32 @@ def test_ros_targets_read_the_500_hz_and_1_khz_rows_only() -> None:
     assert rows["ROS sqp 500 Hz missed periods"]["measured"] == pytest.approx(0.15)
     assert rows["ROS sqp 1000 Hz missed periods"]["met"] is True
     assert rows["ROS sqp 1000 Hz jitter p99"]["met"] is False
+
+
+def test_the_machines_floor_is_printed_beside_the_targets_not_among_them() -> None:
+    """ros.floor (launch.timer_floor) gets its own Markdown table and printed lines; it adds no target."""
+    floor = [
+        {
+            "rate_hz": 1000.0,
+            "priority": 50,
+            "missed_share": 0.0061,
+            "jitter_p99_ms": 0.71,
+            "lateness_ms": {"median": 0.05, "p99": 0.64},
+        }
+    ]
+    ros = {"available": True, "duration": 10.0, "runs": [], "floor": floor}
+    result = {
+        "machine": {"cpu_model": "test", "cores": 2},
+        "settings": {"quick": True},
+        "ros": ros,
+        "targets": bench.check_targets({"methods": [], "ros": ros}),
+    }
+    assert not any("floor" in t["figure"] for t in result["targets"])
+    md = bench.targets_markdown(result)
+    assert "| 1000 Hz | 0.61 % | 0.71 ms | 0.64 ms |" in md
+    assert "not a target" in md
+    assert "floor" not in bench.targets_markdown({**result, "ros": {"runs": []}})
+    from baxter_ctc.launch import format_realtime
+
+    (line,) = [ln for ln in format_realtime(ros) if "floor" in ln]
+    assert "SCHED_FIFO 50" in line and "missed 0.61%" in line and "jitter p99 0.710 ms" in line

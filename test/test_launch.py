@@ -389,6 +389,7 @@ def test_bench_realtime_reports_finite_figures(ros_env: dict[str, str], capfd: p
     assert len(run["load_average"]) == 3
     assert capfd.readouterr().out == ""
     assert any(line.lstrip().startswith("kc") for line in format_realtime(out))
+    assert out["floor"] == [] and "floor" in out["definitions"]  # only rates with targets get one
     # a run that cannot be made is a row with its error, not an exception
     (bad,) = bench_realtime(True, methods=("kc",), rates=(0.5,), env=ros_env)["runs"]
     assert "outside [0.0001, 1] s" in bad["error"], bad

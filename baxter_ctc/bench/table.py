@@ -199,7 +199,30 @@ def targets_markdown(result: dict[str, Any]) -> str:
             f"| {t['figure']} | {t['target']} | {meas} | "
             f"{ {True: 'yes', False: '**no**', None: 'n/a'}[t['met']] } |"
         )
+    rows += _floor_markdown(((result.get("ros") or {}).get("floor")) or [])
     return "\n".join(rows) + "\n"
+
+
+def _floor_markdown(floor: list[dict[str, Any]]) -> list[str]:
+    """The machine's own floor for the realtime rows (launch.timer_floor): for scale, not a target."""
+    if not floor:
+        return []
+    rows = [
+        "",
+        "The machine's floor for the realtime rows, in the same run: an empty loop at the "
+        "controller's SCHED_FIFO priority that sleeps to each tick (not a target).",
+        "",
+        "| rate | missed periods | jitter p99 | lateness p99 |",
+        "|---|---|---|---|",
+    ]
+    for fl in floor:
+        missed = "-" if fl["missed_share"] is None else f"{fl['missed_share'] * 100:.3g} %"
+        jitter = "-" if fl["jitter_p99_ms"] is None else f"{fl['jitter_p99_ms']:.3g} ms"
+        late = fl["lateness_ms"]["p99"]
+        rows.append(
+            f"| {fl['rate_hz']:g} Hz | {missed} | {jitter} | {'-' if late is None else f'{late:.3g} ms'} |"
+        )
+    return rows
 
 
 def format_table(result: dict[str, Any]) -> str:

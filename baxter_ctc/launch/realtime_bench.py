@@ -23,6 +23,8 @@ REALTIME_EXPERIMENT = "scleronomic"
 #: 1 kHz is Baxter's own joint-controller rate (issue 12's realtime targets are at 500 Hz and 1 kHz)
 REALTIME_RATES_HZ = (100.0, 500.0, 1000.0)
 REALTIME_DURATION_S = {True: 3.0, False: 10.0}  # quick, full
+#: the rates whose realtime rows have targets get the machine's floor (an empty timer loop)
+FLOOR_MIN_RATE_HZ = 500.0
 REALTIME_DEFINITIONS = {
     "achieved_hz": "commands per second on the controller's command topic: (n - 1) / (last - first) "
     "of the recorder's receipt (log) times, wall clock (bag_run's command_rate_hz); "
@@ -50,6 +52,10 @@ REALTIME_DEFINITIONS = {
     "time since 2026-12-24 (before: when the executor took the message)",
     "recorder_lost, recorder_dropped": "messages the recorder never received (DDS's message-lost "
     "event) or dropped from its full queue, all topics (metadata.yaml custom_data)",
+    "floor": "per rate with targets, an empty loop in the bench's process (launch.timer_floor): one "
+    "thread at the controller's SCHED_FIFO priority sleeps to each tick and does nothing, skipping "
+    "the ticks it wakes too late for as an rcl timer does; missed_share and jitter_p99_ms as above "
+    "from its wake-up times, lateness_ms past each deadline. Run before the nodes, same duration",
 }
 
 
@@ -256,6 +262,10 @@ def bench_realtime(
         if keep_dir is not None
         else tempfile.TemporaryDirectory(prefix="baxter_ctc_rt_")
     )
+    from .timer_floor import timer_floor
+
+    # the machine's own ceiling for these rows, in the same minutes (see timer_floor)
+    out["floor"] = [timer_floor(float(r), D) for r in rates if float(r) >= FLOOR_MIN_RATE_HZ]
     with where as tmp:
         Path(tmp).mkdir(parents=True, exist_ok=True)
         for method in methods:
@@ -321,5 +331,11 @@ def format_realtime(out: Mapping[str, Any]) -> list[str]:
             f"{f(r['missed_share'], '{:6.2%}')}  {f(r['latency_median_ms'], '{:11.3f}')}  "
             f"{f(r['latency_p99_ms'], '{:7.3f}')}  {f(r['rms_error_mm'], '{:9.4f}')}  "
             f"{f(load, '{:5.2f}')}  {f((r.get('recorder_receipt_ms') or {}).get('p99'), '{:24.3f}')}"
+        )
+    for fl in out.get("floor") or []:
+        lines.append(
+            f"   floor  {fl['rate_hz']:5g}  (an empty SCHED_FIFO {fl['priority']} timer loop)  jitter p99 "
+            f"{f(fl['jitter_p99_ms'], '{:.3f}')} ms, missed {f(fl['missed_share'], '{:.2%}')}, late p99 "
+            f"{f(fl['lateness_ms']['p99'], '{:.3f}')} ms"
         )
     return lines

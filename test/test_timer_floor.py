@@ -1,0 +1,41 @@
+"""launch.timer_floor: the empty timer loop the bench measures the machine's floor with."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from baxter_ctc.launch.timer_floor import tick_times, timer_floor
+
+
+def test_the_empty_loop_ticks_at_its_rate_and_reports_its_lateness() -> None:
+    wakes, lateness, refused = tick_times(200.0, 0.5, priority=0)
+    assert refused is None
+    assert 80 <= wakes.size <= 100  # 100 ticks, less any skipped on a loaded machine
+    assert np.all(np.diff(wakes) > 0) and np.all(lateness >= 0)
+    # a tick never wakes before its deadline, and the deadlines are whole periods apart
+    deadlines = wakes - lateness
+    steps = np.diff(deadlines) / 5e6
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
+    assert np.all(np.round(steps) >= 1)
+
+
+def test_the_floor_uses_the_realtime_rows_definitions() -> None:
+    fl = timer_floor(100.0, 0.5, priority=0)
+    assert fl["priority"] == 0 and fl["ticks"] >= 40
+    assert 0.0 <= fl["missed_share"] < 0.2  # missed = periods from first to last tick - ticks
+    assert fl["jitter_p99_ms"] >= 0.0 and fl["lateness_ms"]["p99"] >= fl["lateness_ms"]["median"] >= 0.0
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getscheduler"), reason="no scheduling policies here")
+def test_sched_fifo_stays_in_the_loops_own_thread() -> None:
+    """The bench process itself must keep normal scheduling after measuring the floor."""
+    before = os.sched_getscheduler(0)
+    fl = timer_floor(200.0, 0.2, priority=50)
+    assert os.sched_getscheduler(0) == before
+    if fl["sched_fifo_refused"] is None:
+        assert fl["priority"] == 50
+    else:  # no CAP_SYS_NICE: said, and reported as normal scheduling
+        assert fl["priority"] == 0 and fl["sched_fifo_refused"]
