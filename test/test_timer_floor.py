@@ -29,6 +29,26 @@ def test_the_floor_uses_the_realtime_rows_definitions() -> None:
     assert fl["jitter_p99_ms"] >= 0.0 and fl["lateness_ms"]["p99"] >= fl["lateness_ms"]["median"] >= 0.0
 
 
+def test_a_skipped_and_a_late_tick_count_as_the_realtime_rows_count_them(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """100 ticks at 100 Hz with tick 50 skipped and tick 70 woken 3 ms late: one missed period,
+    the jitter of the rows' definition, and the lateness read from the ticks themselves."""
+    from baxter_ctc.launch import timer_floor as module
+
+    deadlines = np.delete(np.arange(100, dtype=np.int64) * 10_000_000, 50)
+    lateness = np.zeros(deadlines.size, dtype=np.int64)
+    lateness[69] = 3_000_000  # tick 70 (the 69th after the skip)
+    monkeypatch.setattr(module, "tick_times", lambda *a, **k: (deadlines + lateness, lateness, None))
+    fl = module.timer_floor(100.0, 1.0)
+    assert fl["ticks"] == 99 and fl["missed_share"] == pytest.approx(0.01)
+    assert fl["late_periods"] == 1  # the 20 ms gap; 13 ms is under 1.5 periods
+    # deviations from 10 ms: 95 zeros, 3, 3 and 10 ms; the p99 interpolates between 3 and 10
+    assert fl["jitter_p99_ms"] == pytest.approx(3.0 + 0.03 * 7.0)
+    assert fl["lateness_ms"]["median"] == 0.0
+    assert fl["lateness_ms"]["p99"] == pytest.approx(0.02 * 3.0)
+
+
 @pytest.mark.skipif(not hasattr(os, "sched_getscheduler"), reason="no scheduling policies here")
 def test_sched_fifo_stays_in_the_loops_own_thread() -> None:
     """The bench process itself must keep normal scheduling after measuring the floor."""
