@@ -24,7 +24,7 @@ import numpy as np
 
 from . import metrics as M
 from .config import ExperimentConfig
-from .constraints import drift_increment
+from .constraints import drift_increments
 from .task import TrackingTask
 from .trajectories import make_trajectory
 
@@ -51,39 +51,36 @@ def derived_series(task: TrackingTask, cfg: ExperimentConfig, s: RunSeries) -> d
     """p_d, p_e, e, constraint velocity, drift, w_b, w_r recomputed from the measured angles."""
     N = s.t.size
     m = task.m
+    n = s.q.shape[1]
     p_e = np.empty((N, 3))
     w_b = np.empty(N)
     w_r = np.empty(N)
-    vc = np.empty((N, m))
-    drift = np.zeros((N, m))
+    A = np.empty((N, m, n))
     kin = task.kinematics
     p0 = kin.end_effector_position(s.q[0])
     traj = make_trajectory(cfg.trajectory, p0)
     p_d = traj.position(s.t)
-    vd = np.array([task.constraints.v_d(t) for t in s.t]).reshape(N, m)
+    cons = task.constraints
+    vd = cons.v_d_series(s.t)
     # theta_dot(t_k) results from the command held over [t_k-1, t_k], which was computed for
     # v_d's mean over that period (Simpson, as Controller.reference): compare with that, not
     # with v_d(t_k), which is T/2 ahead (for the rheonomic 0.01 sin t, most of the old figure).
     vd_cmd = vd.copy()
-    for k in range(1, N):
-        a, b = s.t[k - 1], s.t[k]
-        vd_cmd[k] = (
-            vd[k - 1] + 4.0 * np.asarray(task.constraints.v_d(0.5 * (a + b))).reshape(m) + vd[k]
-        ) / 6.0
-    A_prev = None
+    if N > 1:
+        vd_cmd[1:] = (vd[:-1] + 4.0 * cons.v_d_series(0.5 * (s.t[:-1] + s.t[1:])) + vd[1:]) / 6.0
     known = s.known if s.known is not None else [None] * N
     for k in range(N):
         got = known[k]
         if got is None:
             ts = task.evaluate(s.q[k], gradients=False)
             got = (ts.p_e, ts.A, ts.w_b, ts.w_r)
-        p_e[k], A, w_b[k], w_r[k] = got
-        vc[k] = A @ s.qd[k]
-        if k and m:
-            drift[k] = drift[k - 1] + drift_increment(
-                A_prev, A, s.q[k] - s.q[k - 1], vd[k - 1], vd[k], s.t[k] - s.t[k - 1]
-            )
-        A_prev = A
+        p_e[k], A[k], w_b[k], w_r[k] = got
+    vc = np.matmul(A, s.qd[:, :, None])[:, :, 0]
+    drift = np.zeros((N, m))
+    if N > 1 and m:
+        # drift[k] = drift[k - 1] + increment k, summed in that order (add.accumulate is sequential)
+        drift[1:] = drift_increments(A, s.q, vd, s.t)
+        drift = np.add.accumulate(drift, axis=0)
     return {
         "p_d": p_d,
         "p_e": p_e,

@@ -364,6 +364,13 @@ class ConstraintSet:
             return self._constant_v_d.copy()
         return self._stack_v_d(t)
 
+    def v_d_series(self, times: np.ndarray) -> np.ndarray:
+        """v_d at each of ``times``, one row each (N, m): a recorded run's, without N copies of a
+        constant v_d."""
+        if self._constant_v_d is not None:
+            return np.tile(self._constant_v_d, (len(times), 1))
+        return np.array([self._stack_v_d(t) for t in times]).reshape(len(times), self.m)
+
     def v_d_mean_and_end(self, t: float, T: float) -> tuple[np.ndarray, np.ndarray]:
         """v_d's mean over [t, t + T] (Simpson's rule) and v_d(t + T); a constant v_d is both."""
         c = self._constant_v_d
@@ -437,6 +444,18 @@ def drift_increment(
     The controller (for feedback) and the metrics (for reports) use this same estimate.
     """
     return 0.5 * (A_prev + A_now) @ dq - 0.5 * dt * (vd_prev + vd_now)
+
+
+def drift_increments(A: np.ndarray, q: np.ndarray, v_d: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """:func:`drift_increment` between each pair of consecutive samples, (N - 1, m) at once.
+
+    A is (N, m, n), q (N, n), v_d (N, m), t (N,). Each row is that function's arithmetic in its
+    order, and the stacked product takes each slice's own matrix-vector product, so a recorded
+    run's drift is the same numbers as summed sample by sample (test_constraints checks the bits).
+    """
+    A_mid = 0.5 * (A[:-1] + A[1:])
+    moved = np.matmul(A_mid, np.diff(q, axis=0)[:, :, None])[:, :, 0]
+    return moved - (0.5 * np.diff(t))[:, None] * (v_d[:-1] + v_d[1:])
 
 
 def null_space_basis(A: np.ndarray, n: int | None = None, tol: float = 1e-10) -> np.ndarray:

@@ -4,7 +4,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from baxter_ctc.constraints import ConstraintSet, HolonomicConstraint, null_space_basis
+from baxter_ctc.constraints import (
+    ConstraintSet,
+    HolonomicConstraint,
+    drift_increment,
+    drift_increments,
+    null_space_basis,
+)
 from baxter_ctc.kinematics import Kinematics, adjoint
 from baxter_ctc.model import build_mujoco_model
 
@@ -101,3 +107,39 @@ def test_null_space_keeps_the_constraint_in_mujoco(kin, b, offset, D):
 def test_invalid_constraints_are_rejected(kwargs, message):
     with pytest.raises(ValueError, match=message):
         HolonomicConstraint(**kwargs)
+
+
+def test_a_runs_drift_at_once_is_the_sample_by_sample_sum():
+    """drift_increments over a whole series is drift_increment's arithmetic per pair of samples,
+    bit for bit (the metrics' drift must not depend on which path summed it)."""
+    rng = np.random.default_rng(31)
+    for m in (1, 2, 5):
+        N, n = 300, 7
+        A = rng.normal(size=(N, m, n))
+        q = np.cumsum(rng.normal(scale=1e-3, size=(N, n)), axis=0)
+        v = rng.normal(scale=0.01, size=(N, m))
+        t = np.cumsum(rng.uniform(1e-3, 5e-2, N))
+        at_once = drift_increments(A, q, v, t)
+        assert at_once.shape == (N - 1, m)
+        for k in range(1, N):
+            one = drift_increment(A[k - 1], A[k], q[k] - q[k - 1], v[k - 1], v[k], t[k] - t[k - 1])
+            assert one.tobytes() == at_once[k - 1].tobytes(), (m, k)
+
+
+@pytest.mark.parametrize("rheonomic", [False, True])
+def test_v_d_over_a_series_is_v_d_at_each_time(rheonomic: bool):
+    """v_d_series gives v_d(t) row by row, for a constant v_d (its shortcut) and a varying one."""
+    from baxter_ctc.trajectories import make_signal
+
+    wave = make_signal({"type": "sinusoid", "amplitude": 0.01, "omega": 1.0})
+    first = HolonomicConstraint(
+        4, [0.05, 0, 0], [[1, 0, 0, 0, 0, 0]], v_d=wave if rheonomic else make_signal(0.0)
+    )
+    second = HolonomicConstraint(6, [0, 0, 0.1], [[0, 1, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0]], name="c1")
+    cs = ConstraintSet([first, second])
+    times = np.linspace(0.0, 40.0, 801)
+    series = cs.v_d_series(times)
+    assert series.shape == (801, 3)
+    for k, t in enumerate(times):
+        assert series[k].tobytes() == cs.v_d(t).tobytes()
+    assert np.any(series[:, 0] != 0.0) == rheonomic
