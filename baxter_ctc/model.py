@@ -92,13 +92,59 @@ class JointLimits:
         return bool(np.all(self.margins(q) >= -tol))
 
 
+def _file_key(path: Path) -> tuple[str, int, int]:
+    """Which file, in which version: a memo keyed on it misses once the file is edited."""
+    st = path.stat()
+    return (str(path.resolve()), st.st_mtime_ns, st.st_size)
+
+
+#: Memos of what the URDF gives, per file version and arguments. Why: a batch run builds a
+#: controller and a sim, which read the limits three times and compile the model once; at the
+#: thesis' T that set-up was 3 % of a 40 s KC run, and a sweep repeats it for every run.
+_LIMITS: dict[tuple, JointLimits] = {}
+_MODELS: dict[tuple, object] = {}
+_MEMO_SIZE = 16
+
+
+def _frozen(value: object) -> object:
+    """An exact, hashable form of build arguments (arrays by their bytes, dicts by sorted items)."""
+    if isinstance(value, dict):
+        return tuple(sorted((k, _frozen(v)) for k, v in value.items()))
+    if isinstance(value, np.ndarray):
+        return (value.dtype.str, value.shape, value.tobytes())
+    if isinstance(value, (list, tuple)):
+        return tuple(_frozen(v) for v in value)
+    return value
+
+
+def _remember(memo: dict, key: tuple, value: object) -> None:
+    if len(memo) >= _MEMO_SIZE:
+        memo.pop(next(iter(memo)))  # the oldest: sweeps over gains make many keys
+    memo[key] = value
+
+
 def read_limits(
     urdf_path: str | os.PathLike | None = None, joints: Sequence[str] = RIGHT_ARM_JOINTS
 ) -> JointLimits:
-    """Joint limits as the URDF states them (ranges, hardware speeds, peak torques, damping)."""
+    """Joint limits as the URDF states them (ranges, hardware speeds, peak torques, damping).
+
+    Each call returns arrays of its own; the file is parsed once per version (:data:`_LIMITS`).
+    """
+    path = Path(urdf_path) if urdf_path else default_urdf()
+    key = (_file_key(path), tuple(joints))
+    known = _LIMITS.get(key)
+    if known is None:
+        known = _parse_limits(path, tuple(joints))
+        _remember(_LIMITS, key, known)
+    return JointLimits(
+        known.names,
+        *(a.copy() for a in (known.lower, known.upper, known.velocity, known.effort, known.damping)),
+    )
+
+
+def _parse_limits(path: Path, joints: tuple[str, ...]) -> JointLimits:
     import xml.etree.ElementTree as ET
 
-    path = Path(urdf_path) if urdf_path else default_urdf()
     root = ET.parse(path).getroot()
     by_name = {j.get("name"): j for j in root.iter("joint")}
     rows = []
@@ -201,9 +247,40 @@ def build_mujoco_spec(
     return spec
 
 
-def build_mujoco_model(urdf_path: str | os.PathLike | None = None, **kwargs):
-    """Compiled ``MjModel`` of :func:`build_mujoco_spec`."""
-    return build_mujoco_spec(urdf_path, **kwargs).compile()
+def build_mujoco_model(urdf_path: str | os.PathLike | None = None, *, shapes: bool = True, **kwargs):
+    """Compiled ``MjModel`` of :func:`build_mujoco_spec`: a copy of the one compiled for the same
+    file version and arguments (:data:`_MODELS`), so each caller may change its own.
+
+    ``shapes=False`` leaves out the geoms, when that leaves every body's mass and inertia as they
+    were (they come from the URDF's inertials). With collisions off only a viewer reads them,
+    and MuJoCo still places every geom at every step: without them a step took 2.75 instead of
+    2.87 us, with the same states bit for bit (test_model).
+    """
+    import copy
+
+    path = Path(urdf_path) if urdf_path else default_urdf()
+    key = (_file_key(path), shapes, _frozen(kwargs))
+    model = _MODELS.get(key)
+    if model is None:
+        spec = build_mujoco_spec(path, **kwargs)
+        model = spec.compile()
+        if not shapes:
+            model = _without_shapes(spec, model)
+        _remember(_MODELS, key, model)
+    return copy.copy(model)
+
+
+def _without_shapes(spec, full):
+    """``full`` compiled again without its geoms, unless a body's inertia came from them."""
+    for geom in list(spec.geoms):
+        spec.delete(geom)
+    try:
+        bare = spec.compile()
+    except ValueError:  # a moving body left without mass: MuJoCo refuses it
+        return full
+    fields = ("body_mass", "body_inertia", "body_ipos", "body_iquat")
+    same = all(np.array_equal(getattr(bare, f), getattr(full, f)) for f in fields)
+    return bare if same else full
 
 
 def export_mjcf(out_path: str | os.PathLike, urdf_path: str | os.PathLike | None = None, **kwargs) -> Path:

@@ -221,9 +221,14 @@ class _GuardFloats:
 
 
 class BaxterSim:
-    """Steps the MuJoCo model; commands are joint velocities in chain order (rad/s)."""
+    """Steps the MuJoCo model; commands are joint velocities in chain order (rad/s).
 
-    def __init__(self, settings: SimSettings | None = None, q0: Sequence[float] | None = None):
+    ``shapes=True`` keeps the links' geoms, which only a viewer shows (see build_mujoco_model).
+    """
+
+    def __init__(
+        self, settings: SimSettings | None = None, q0: Sequence[float] | None = None, *, shapes: bool = False
+    ):
         import mujoco
 
         self._mj = mujoco
@@ -237,6 +242,7 @@ class BaxterSim:
             gravity_compensation=s.gravity_compensation,
             timestep=s.timestep,
             velocity_limits=s.velocity_limits,
+            shapes=shapes,  # the geoms, for a viewer; the physics never reads them
         )
         self.data = mujoco.MjData(self.model)
         self.joint_names: tuple[str, ...] = RIGHT_ARM_JOINTS

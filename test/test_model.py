@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from baxter_ctc.kinematics import Kinematics
-from baxter_ctc.model import DEFAULT_KV, RIGHT_ARM_JOINTS, build_mujoco_model, export_mjcf, read_limits
+from baxter_ctc.model import (
+    DEFAULT_KV,
+    RIGHT_ARM_JOINTS,
+    build_mujoco_model,
+    default_urdf,
+    export_mjcf,
+    read_limits,
+)
 
 PI = math.pi
 # Check values of Baxter's forward kinematics at known poses, mm in frame base.
@@ -131,3 +138,55 @@ def test_export_mjcf_round_trips(tmp_path):
     out = export_mjcf(tmp_path / "baxter.xml")
     m = mujoco.MjModel.from_xml_path(str(out))
     assert m.nu == 7 and m.njnt == 7
+
+
+def _states_after_commands(model) -> bytes:
+    d = mujoco.MjData(model)
+    d.qpos[:] = [0.3, -0.5, 0.2, 1.0, -0.4, 0.5, 0.1]
+    for k in range(40):  # a new command every 50 steps, some of them saturating the servos
+        d.ctrl[:] = 1.5 * np.sin(0.7 * k + np.arange(7))
+        mujoco.mj_step(model, d, 50)
+    return b"".join(a.tobytes() for a in (d.qpos, d.qvel, d.actuator_force, d.site_xpos))
+
+
+def test_the_model_without_its_shapes_moves_the_arm_bit_for_bit():
+    """The geoms only show the arm: without them the states and the sites are the same bits."""
+    full, bare = build_mujoco_model(), build_mujoco_model(shapes=False)
+    assert full.ngeom > 0 and bare.ngeom == 0 and bare.nsite == full.nsite
+    assert _states_after_commands(bare) == _states_after_commands(full)
+
+
+@pytest.mark.parametrize("link", ["right_lower_forearm", "right_wrist", "right_hand"])
+def test_leaving_out_the_shapes_never_changes_a_bodys_inertia(tmp_path, link):
+    """A link without an <inertial> takes its inertia from its geoms. Without them the moving
+    forearm would have no mass (MuJoCo refuses it), so it keeps its geoms; the wrist and the
+    hand, whose inertias MuJoCo fixes when it fuses the hand into the wrist, lose theirs."""
+    text = default_urdf().read_text()
+    start = text.index("<inertial>", text.index(f'<link name="{link}">'))
+    end = text.index("</inertial>", start) + len("</inertial>")
+    path = tmp_path / "baxter.urdf"
+    path.write_text(text[:start] + text[end:])
+    full, lean = build_mujoco_model(path), build_mujoco_model(path, shapes=False)
+    for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
+        assert np.array_equal(getattr(lean, field), getattr(full, field)), field
+    assert lean.ngeom == (full.ngeom if link == "right_lower_forearm" else 0)
+    assert _states_after_commands(lean) == _states_after_commands(full)
+
+
+def test_each_caller_gets_its_own_model_and_limits_and_an_edited_urdf_is_read_again(tmp_path):
+    """The compiled model and the limits are remembered per file version, handed out as copies."""
+    a = build_mujoco_model()
+    a.opt.timestep, a.body_mass[2] = 0.5, 99.0
+    b = build_mujoco_model()
+    assert b.opt.timestep == 0.001 and b.body_mass[2] != 99.0
+    lim = read_limits()
+    lim.lower[0] = 5.0
+    assert read_limits().lower[0] < 0.0
+    path = tmp_path / "baxter.urdf"
+    path.write_text(default_urdf().read_text())
+    assert read_limits(path).effort[0] == 50.0
+    path.write_text(
+        default_urdf().read_text().replace('effort="50.0" velocity="2.0"', 'effort="42.50" velocity="2.0"', 1)
+    )
+    assert read_limits(path).effort[0] == 42.5
+    assert build_mujoco_model(path).actuator_forcerange[0, 1] == 42.5

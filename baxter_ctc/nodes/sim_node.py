@@ -169,7 +169,7 @@ class SimNode(Node):
     def _make_plant(self) -> None:
         """The MuJoCo arm and, around it, the batch runner's transport and sensors."""
         try:
-            self.sim = BaxterSim(self._settings, self.initial_joint_angles)
+            self.sim = BaxterSim(self._settings, self.initial_joint_angles, shapes=self.viewer)
         except ValueError as exc:  # initial angles outside the limits
             raise ParameterError("initial_joint_angles", one_line(exc)) from None
         except (OSError, RuntimeError) as exc:  # unreadable URDF
