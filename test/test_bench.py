@@ -35,6 +35,7 @@ def result() -> dict:
         thesis_duration=0.2,
         batch_duration=0.2,
         batch_fast=False,
+        batch_repeats=3,
         peer=True,
         peer_duration=0.06,
         peer_solvers=("daqp",),
@@ -74,6 +75,17 @@ def test_method_runs(result: dict) -> None:
     assert rows[0]["steps"] == 30 and rows[1]["steps"] == 60
     b = result["batch"][0]
     _positive(b["real_time_factor"])
+    # the batch figure is the median of its runs, each kept
+    assert b["repeats"] == 3 and len(b["real_time_factors"]) == 3
+    assert b["real_time_factor"] == sorted(b["real_time_factors"])[1]
+    assert b["steps"] == 4  # 0.2 s at the thesis' T = 50 ms
+    # a 40 s batch is a target, named with its count of runs and judged on their median
+    as_full = {
+        "batch": [dict(b, duration=40.0, real_time_factors=[150.0, 210.0, 205.0], real_time_factor=205.0)]
+    }
+    (figure,) = [t for t in bench.check_targets(as_full) if t["figure"].startswith("batch KC")]
+    assert figure["figure"] == "batch KC 40 s at T = 50 ms, median of 3 runs"
+    assert figure["measured"] == 205.0 and figure["met"] is True
 
 
 def test_peer_side_by_side(result: dict) -> None:

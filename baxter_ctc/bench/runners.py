@@ -122,14 +122,15 @@ def bench_methods(s: BenchSettings, progress: Progress | None = None) -> list[di
 
 
 def bench_batch(s: BenchSettings, progress: Progress | None = None) -> list[dict[str, Any]]:
-    """KC's batch real-time factor over the 40 s experiment (thesis T, and 2 ms when asked)."""
+    """KC's batch real-time factor over the 40 s experiment (thesis T, and 2 ms when asked): the
+    median of ``s.batch_repeats`` runs, each run's figure kept beside it."""
     periods = [_method("kc").reference_T()] + ([FAST_T] if s.batch_fast else [])
     out = []
     for T in periods:
         if progress:
-            progress(f"batch kc at T = {T * 1e3:g} ms for {s.batch_duration:g} s")
+            progress(f"batch kc at T = {T * 1e3:g} ms for {s.batch_duration:g} s, {s.batch_repeats} runs")
         try:
-            r = bench_method("kc", T, s.batch_duration)
+            runs = [bench_method("kc", T, s.batch_duration) for _ in range(max(1, s.batch_repeats))]
         except Exception as exc:
             out.append(
                 {
@@ -140,15 +141,18 @@ def bench_batch(s: BenchSettings, progress: Progress | None = None) -> list[dict
                 }
             )
             continue
+        factors = [float(r["real_time_factor"]) for r in runs]
         out.append(
             {
                 "method": "kc",
                 "T": T,
                 "duration": s.batch_duration,
-                "steps": r["steps"],
-                "real_time_factor": r["real_time_factor"],
-                "wall_time": r["wall_time"],
-                "rms_error": r["rms_error"],
+                "steps": runs[0]["steps"],
+                "repeats": len(runs),
+                "real_time_factor": float(np.median(factors)),
+                "real_time_factors": factors,
+                "wall_time": float(np.median([r["wall_time"] for r in runs])),
+                "rms_error": runs[0]["rms_error"],
             }
         )
     return out

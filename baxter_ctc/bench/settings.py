@@ -49,6 +49,9 @@ class BenchSettings:
     thesis_duration: float = 40.0  # s of each thesis-T run (item 2)
     batch_duration: float = 40.0  # s of KC's batch real-time-factor runs
     batch_fast: bool = True  # also KC's 40 s at 2 ms (20000 steps)
+    # Runs of each batch figure, reported by their median: one 40 s run at the thesis' T takes
+    # 0.2 s, and single runs here ranged 108-203x within minutes (the vCPU's speed, not ours).
+    batch_repeats: int = 5
     peer: bool = True
     peer_duration: float = 10.0  # s of the side-by-side at 2 ms (item 3)
     peers: tuple[str, ...] = ("pink", "mink")
@@ -67,6 +70,7 @@ class BenchSettings:
                 thesis_duration=6.0,
                 batch_duration=40.0,
                 batch_fast=False,
+                batch_repeats=3,
                 peer_duration=2.0,
             )
             if quick

@@ -87,7 +87,7 @@ def _batch_targets(out: _Targets, batch: list[dict[str, Any]]) -> None:
     # the target is the thesis' experiment (KC at its T); the 2 ms batch row is for information
     for b in batch:
         if "error" not in b and b["duration"] >= 40.0 - 1e-9 and b["T"] > FAST_T:
-            label = f"batch KC 40 s at T = {b['T'] * 1e3:g} ms"
+            label = f"batch KC 40 s at T = {b['T'] * 1e3:g} ms, median of {b.get('repeats', 1)} runs"
             out.add(label, ">= 200x real time", b["real_time_factor"], 200.0, 1.0, "x", higher=True)
 
 
@@ -277,9 +277,11 @@ def _method_lines(rows: list[dict[str, Any]] | None, batch: list[dict[str, Any]]
         if "error" in b:
             lines.append(f"   batch kc T = {b['T'] * 1e3:g} ms FAILED: {b['error']}")
             continue
+        runs = b.get("real_time_factors") or [b["real_time_factor"]]
         lines.append(
             f"   batch kc T = {b['T'] * 1e3:g} ms over {b['duration']:g} s ({b['steps']} steps): "
-            f"{b['real_time_factor']:.1f}x real time (wall {b['wall_time']:.2f} s, incl. metrics)"
+            f"{b['real_time_factor']:.1f}x real time, median of {len(runs)} runs "
+            f"({min(runs):.1f}-{max(runs):.1f}x; wall {b['wall_time']:.2f} s each, incl. metrics)"
         )
     return lines
 
