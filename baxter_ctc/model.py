@@ -119,7 +119,7 @@ def _frozen(value: object) -> object:
 
 def _remember(memo: dict, key: tuple, value: object) -> None:
     if len(memo) >= _MEMO_SIZE:
-        memo.pop(next(iter(memo)))  # the oldest: sweeps over gains make many keys
+        memo.pop(next(iter(memo)), None)  # the oldest: sweeps over gains make many keys
     memo[key] = value
 
 
@@ -252,9 +252,9 @@ def build_mujoco_model(urdf_path: str | os.PathLike | None = None, *, shapes: bo
     file version and arguments (:data:`_MODELS`), so each caller may change its own.
 
     ``shapes=False`` leaves out the geoms, when that leaves every body's mass and inertia as they
-    were (they come from the URDF's inertials). With collisions off only a viewer reads them,
-    and MuJoCo still places every geom at every step: without them a step took 2.75 instead of
-    2.87 us, with the same states bit for bit (test_model).
+    were (a link without an <inertial> may owe them to its geoms). With collisions off only a
+    viewer reads the geoms, and MuJoCo still places every one at every step: without them a step
+    took 2.75 instead of 2.87 us, with the same states bit for bit (test_model).
     """
     import copy
 
@@ -271,7 +271,8 @@ def build_mujoco_model(urdf_path: str | os.PathLike | None = None, *, shapes: bo
 
 
 def _without_shapes(spec, full):
-    """``full`` compiled again without its geoms, unless a body's inertia came from them."""
+    """``full`` compiled again without its geoms; ``full`` itself when a body's mass or inertia
+    would change (or vanish) without them."""
     for geom in list(spec.geoms):
         spec.delete(geom)
     try:
