@@ -73,6 +73,16 @@ def test_mujoco_model_has_velocity_servos_and_gravity_compensation():
     assert _thesis_constraint_sites() == {"constraint_elbow_point": ("right_lower_elbow", (0.05, 0.0, 0.0))}
 
 
+def _after_commands(model) -> mujoco.MjData:
+    """The arm from a fixed pose after 40 commands of 50 steps each, some saturating the servos."""
+    d = mujoco.MjData(model)
+    d.qpos[:] = [0.3, -0.5, 0.2, 1.0, -0.4, 0.5, 0.1]
+    for k in range(40):
+        d.ctrl[:] = 1.5 * np.sin(0.7 * k + np.arange(7))
+        mujoco.mj_step(model, d, 50)
+    return d
+
+
 def test_full_compensation_moves_the_arm_as_gravity_with_its_compensation_does():
     """The compensated model turns gravity off: the arm must move as under gravity with MuJoCo
     cancelling it body by body, the same angles, speeds and servo torques."""
@@ -81,22 +91,14 @@ def test_full_compensation_moves_the_arm_as_gravity_with_its_compensation_does()
     slow.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
     runs = []
     for model in (fast, slow):
-        d = mujoco.MjData(model)
-        d.qpos[:] = [0.3, -0.5, 0.2, 1.0, -0.4, 0.5, 0.1]
-        for k in range(40):  # a new command every 50 steps, some of them saturating the servos
-            d.ctrl[:] = 1.5 * np.sin(0.7 * k + np.arange(7))
-            mujoco.mj_step(model, d, 50)
+        d = _after_commands(model)
         runs.append((d.qpos.copy(), d.qvel.copy(), d.actuator_force.copy()))
     for a, b in zip(*runs):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
     sagging = build_mujoco_model()
     sagging.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
     sagging.body_gravcomp[:] = 0.0  # the comparison can fail: uncompensated, the arm sags
-    d = mujoco.MjData(sagging)
-    d.qpos[:] = [0.3, -0.5, 0.2, 1.0, -0.4, 0.5, 0.1]
-    for k in range(40):
-        d.ctrl[:] = 1.5 * np.sin(0.7 * k + np.arange(7))
-        mujoco.mj_step(sagging, d, 50)
+    d = _after_commands(sagging)
     assert np.abs(d.qpos - runs[0][0]).max() > 1e-3
 
 
@@ -141,11 +143,7 @@ def test_export_mjcf_round_trips(tmp_path):
 
 
 def _states_after_commands(model) -> bytes:
-    d = mujoco.MjData(model)
-    d.qpos[:] = [0.3, -0.5, 0.2, 1.0, -0.4, 0.5, 0.1]
-    for k in range(40):  # a new command every 50 steps, some of them saturating the servos
-        d.ctrl[:] = 1.5 * np.sin(0.7 * k + np.arange(7))
-        mujoco.mj_step(model, d, 50)
+    d = _after_commands(model)
     return b"".join(a.tobytes() for a in (d.qpos, d.qvel, d.actuator_force, d.site_xpos))
 
 
